@@ -1,0 +1,33 @@
+# zsrl-bench: `make demo` and `make test` work on a fresh machine that has only python3.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# A CPU build of torch is enough here and is much smaller than the default CUDA build.
+# On a GPU machine: `make setup TORCH_SPEC=torch`.
+TORCH_SPEC ?= torch==2.13.0
+
+.PHONY: setup demo test lint bench clean
+
+$(BIN)/zsrl: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install -q -e ".[dev]"
+	touch $(BIN)/zsrl
+
+setup: $(BIN)/zsrl
+
+demo: setup
+	$(BIN)/python -m zsrl_bench.demo
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+lint: setup
+	$(BIN)/ruff check .
+
+bench: setup
+	$(BIN)/python benchmarks/data.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,268 @@
+"""FB: forward-backward representations (Touati & Ollivier 2021; Touati et al. 2023).
+
+One readable file: config, inference model, training agent. The shared loss math lives in
+``zsrl_bench.fb_losses`` and the networks in ``zsrl_bench.networks`` so that VCFB, MCFB and BREEZE
+reuse them. Formulas and deviations from the references: ``docs/methods/fb.md``.
+
+Shape letters: N = batch, k = F heads, o = obs dim, a = action dim, d = z dim.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+from zsrl_bench import fb_losses
+from zsrl_bench.agent import Agent
+from zsrl_bench.batch import Batch
+from zsrl_bench.networks import (
+    ActorNet,
+    BackwardNet,
+    ForwardNet,
+    polyak_update_,
+    sqrt_d_normalize,
+)
+from zsrl_bench.registry import register
+
+
+@dataclass
+class FBConfig:
+    """FB hyperparameters. Defaults are the paper settings (zero-shot-rl / BREEZE baselines)."""
+
+    z_dim: int = 50  # dimension d of z and of the F / B outputs
+    # widths of F's preprocessors phi(s,a) and phi(s,z); the last one is the embedding size
+    f_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)
+    f_hidden_dim: int = 1024  # hidden width of each F head
+    f_heads: int = 2  # number of F heads; targets and actor use their minimum
+    b_hidden_dim: int = 256  # hidden width of B
+    b_hidden_layers: int = 2  # hidden layers of B (first is Linear-LayerNorm-Tanh)
+    b_normalize: bool = True  # rescale B(s) to norm sqrt(d)
+    actor_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # actor's phi(s), phi(s,z)
+    actor_hidden_dim: int = 1024  # hidden width of the actor's trunk
+    lr_f: float = 1e-4  # Adam learning rate of F
+    lr_b: float = 1e-4  # Adam learning rate of B
+    lr_actor: float = 1e-4  # Adam learning rate of the actor
+    gamma: float = 0.98  # discount of the successor measure
+    batch_size: int = 512  # transitions per update (read by the trainer)
+    tau: float = 0.01  # Polyak rate of the target F and B, applied after every update
+    ortho_coef: float = 1.0  # weight of the orthonormality loss on B
+    z_mix_ratio: float = 0.5  # prob. a sampled z is replaced by sqrt(d)*normalize(B(s_perm))
+    use_next_obs_for_z_mix: bool = False  # embed next states s' (not s) for the z mix
+    actor_noise_std: float = 0.2  # std of the Gaussian noise on the actor's mean
+    actor_noise_clip: float = 0.3  # the noise is clamped to +-clip before the action clamp
+    q_loss: bool = False  # add the Q-loss on F^T z with the implicit reward of z
+    q_loss_coef: float = 0.01  # weight of the Q-loss
+    grad_clamp: float = 1.0  # element-wise gradient clamp to +-value (0 disables)
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        # small nets for demos and laptop runs; same losses and rates
+        "demo": {
+            "f_preprocessor_dims": (256, 128),
+            "f_hidden_dim": 256,
+            "b_hidden_dim": 128,
+            "actor_preprocessor_dims": (256, 128),
+            "actor_hidden_dim": 256,
+            "batch_size": 256,
+        },
+        # smallest nets, for smoke tests of the trainer and CLI on CPU
+        "tiny": {
+            "z_dim": 8,
+            "f_preprocessor_dims": (32, 16),
+            "f_hidden_dim": 32,
+            "b_hidden_dim": 32,
+            "actor_preprocessor_dims": (32, 16),
+            "actor_hidden_dim": 32,
+            "batch_size": 32,
+        },
+    }
+
+
+class FBModel(nn.Module):
+    """Inference-only FB: what an evaluated checkpoint needs (no optimizer, no targets)."""
+
+    def __init__(self, cfg: FBConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__()
+        self.z_dim = cfg.z_dim
+        self.forward_net = ForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.f_hidden_dim,
+                                      cfg.f_preprocessor_dims, cfg.f_heads)
+        self.backward_net = BackwardNet(obs_dim, cfg.z_dim, cfg.b_hidden_dim, cfg.b_hidden_layers,
+                                        cfg.b_normalize)
+        self.actor = ActorNet(obs_dim, action_dim, cfg.z_dim, cfg.actor_hidden_dim,
+                              cfg.actor_preprocessor_dims)
+
+    @torch.no_grad()
+    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """z = sqrt(d) * normalize(mean_i r_i B(s'_i)): next_obs [n, o], rewards [n] -> [d]."""
+        b = self.backward_net(next_obs)  # n x d
+        return sqrt_d_normalize((rewards.unsqueeze(-1) * b).mean(0))
+
+    @torch.no_grad()
+    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
+        """z = sqrt(d) * normalize(B(g)): goal_obs [o] -> [d]."""
+        return sqrt_d_normalize(self.backward_net(goal_obs.unsqueeze(0))[0])
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Mean (noise-free) action: obs [E, o], z [E, d] -> [E, a]."""
+        return self.actor(obs, z)
+
+    @torch.no_grad()
+    def m_values(self, obs: torch.Tensor, action: torch.Tensor, future_obs: torch.Tensor,
+                 z: torch.Tensor) -> torch.Tensor:
+        """min_k F_k(s, a, z)^T B(s+): obs [n, o], action [n, a], future_obs [m, o], z [n, d]
+        -> [n, m]."""
+        f = self.forward_net(obs, action, z)  # k x n x d
+        return fb_losses.m_matrix(f, self.backward_net(future_obs)).min(0).values
+
+    @torch.no_grad()
+    def q_values(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """min_k F_k(s, pi(s, z), z)^T z with the mean action: obs [n, o], z [n, d] -> [n]."""
+        f = self.forward_net(obs, self.actor(obs, z), z)  # k x n x d
+        return fb_losses.q_from_f(f, z).min(0).values
+
+
+@register("fb", FBConfig, "Forward-backward representations (Touati & Ollivier 2021)")
+class FBAgent(Agent):
+    """FB training agent: model, target F and B, Adam optimizers and a seeded generator.
+
+    Every random draw inside :meth:`update` comes from ``self.generator`` (on ``device``) and the
+    networks are initialised from ``seed`` without touching the global RNG, so two agents with the
+    same seed stay bit-identical on CPU.
+    """
+
+    def __init__(self, cfg: FBConfig, obs_dim: int, action_dim: int,
+                 device: str | torch.device, seed: int) -> None:
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.z_dim = cfg.z_dim
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            model = FBModel(cfg, obs_dim, action_dim)
+        self.model = model.to(self.device)
+        self.target_forward = copy.deepcopy(self.model.forward_net).requires_grad_(False)
+        self.target_backward = copy.deepcopy(self.model.backward_net).requires_grad_(False)
+        self.fb_optimizer = torch.optim.Adam(
+            [{"params": self.model.forward_net.parameters(), "lr": cfg.lr_f},
+             {"params": self.model.backward_net.parameters(), "lr": cfg.lr_b}], foreach=True)
+        self.actor_optimizer = torch.optim.Adam(self.model.actor.parameters(), lr=cfg.lr_actor,
+                                                foreach=True)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+
+    def _clamp_grads(self, params: list[nn.Parameter]) -> None:
+        """Element-wise gradient clamp to +-cfg.grad_clamp (zero-shot-rl), fused."""
+        grads = [p.grad for p in params if p.grad is not None]
+        if self.cfg.grad_clamp > 0 and grads:
+            torch._foreach_clamp_min_(grads, -self.cfg.grad_clamp)
+            torch._foreach_clamp_max_(grads, self.cfg.grad_clamp)
+
+    def _sample_z(self, batch: Batch) -> torch.Tensor:
+        """Training z's [N, d]: Gaussian on the sphere, mixed with B of permuted batch states."""
+        mix_obs = batch.next_obs if self.cfg.use_next_obs_for_z_mix else batch.obs
+        return fb_losses.sample_z(len(batch), self.z_dim, self.generator, mix_obs=mix_obs,
+                                  embed=self.model.backward_net, mix_ratio=self.cfg.z_mix_ratio)
+
+    def _update_fb(self, batch: Batch, z: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One F/B step on L_FB + ortho_coef * L_ortho [+ q_loss_coef * L_Q]."""
+        cfg, m = self.cfg, self.model
+        with torch.no_grad():
+            next_action = m.actor.sample(batch.next_obs, z, cfg.actor_noise_std,
+                                         cfg.actor_noise_clip, self.generator)
+            target_f = self.target_forward(batch.next_obs, next_action, z)  # k x N x d
+            target_b = self.target_backward(batch.next_obs)  # N x d
+            target_m = fb_losses.m_matrix(target_f, target_b).min(0).values  # N x N
+
+        f = m.forward_net(batch.obs, batch.action, z)  # k x N x d
+        b = m.backward_net(batch.next_obs)  # N x d
+        m_mat = fb_losses.m_matrix(f, b)  # k x N x N
+        loss_fb = fb_losses.fb_loss(m_mat, target_m, cfg.gamma)
+        loss_ortho = fb_losses.orthonormality_loss(b)
+        total = loss_fb + cfg.ortho_coef * loss_ortho
+        q = fb_losses.q_from_f(f, z)  # k x N
+        metrics = {"fb_loss": loss_fb, "ortho_loss": loss_ortho}
+        if cfg.q_loss:
+            with torch.no_grad():
+                next_q = fb_losses.q_from_f(target_f, z).min(0).values  # N
+                target_q = fb_losses.implicit_reward(b.detach(), z) + cfg.gamma * next_q
+            loss_q = fb_losses.q_loss(q, target_q)
+            total = total + cfg.q_loss_coef * loss_q
+            metrics["q_loss"] = loss_q
+
+        self.fb_optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self._clamp_grads(list(m.forward_net.parameters()) + list(m.backward_net.parameters()))
+        self.fb_optimizer.step()
+
+        m_det = m_mat.detach()
+        metrics.update({
+            "M_diag": fb_losses.diag_mean(m_det).mean(),
+            "M_offdiag": fb_losses.offdiag_mean(m_det).mean(),
+            "target_M": target_m.mean(),
+            "B_norm": b.detach().norm(dim=-1).mean(),
+            "Q_mean": q.detach().min(0).values.mean(),
+        })
+        return metrics
+
+    def _update_actor(self, obs: torch.Tensor, z: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One actor step on -mean_i min_k F_k(s, a~pi(s, z), z)^T z (noisy action, as the refs)."""
+        cfg, actor = self.cfg, self.model.actor
+        action = actor.sample(obs, z, cfg.actor_noise_std, cfg.actor_noise_clip, self.generator)
+        f = self.model.forward_net(obs, action, z)  # k x N x d
+        loss = -fb_losses.q_from_f(f, z).min(0).values.mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        params = list(actor.parameters())
+        loss.backward(inputs=params)  # no weight gradients for F: only the actor steps here
+        self._clamp_grads(params)
+        self.actor_optimizer.step()
+        return {"actor_loss": loss}
+
+    def update(self, batch: Batch, step: int) -> dict[str, torch.Tensor]:
+        """z sampling -> F/B step -> actor step -> Polyak targets. Metrics are 0-dim, detached."""
+        z = self._sample_z(batch)
+        metrics = self._update_fb(batch, z)
+        metrics.update(self._update_actor(batch.obs, z))
+        polyak_update_(self.target_forward, self.model.forward_net, self.cfg.tau)
+        polyak_update_(self.target_backward, self.model.backward_net, self.cfg.tau)
+        return {key: value.detach() for key, value in metrics.items()}
+
+    @torch.no_grad()
+    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        return self.model.infer_z_from_rewards(next_obs, rewards)
+
+    @torch.no_grad()
+    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
+        return self.model.infer_z_from_goal(goal_obs)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self.model.act(obs, z)
+
+    @torch.no_grad()
+    def value_diagnostics(self, obs: torch.Tensor, action: torch.Tensor, future_obs: torch.Tensor,
+                          z: torch.Tensor) -> dict[str, torch.Tensor]:
+        """{"M": [n*m] min_k F_k(s0,a0,z)^T B(s+), "Q": [n] min_k F_k(s0,pi(s0,z),z)^T z}."""
+        z_rows = z.unsqueeze(0).expand(obs.shape[0], -1)  # n x d
+        return {"M": self.model.m_values(obs, action, future_obs, z_rows).reshape(-1),
+                "Q": self.model.q_values(obs, z_rows)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "target_forward": self.target_forward.state_dict(),
+            "target_backward": self.target_backward.state_dict(),
+            "fb_optimizer": self.fb_optimizer.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.target_forward.load_state_dict(state["target_forward"])
+        self.target_backward.load_state_dict(state["target_backward"])
+        self.fb_optimizer.load_state_dict(state["fb_optimizer"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.generator.set_state(state["generator"].to("cpu", torch.uint8))

@@ -1,0 +1,74 @@
+"""The protocol every zero-shot method implements.
+
+A method is split in two, as in Meta Motivo:
+- a *model* (``torch.nn.Module``): everything an evaluated checkpoint needs to infer z and act;
+- an *agent* (:class:`Agent`): owns the model, its optimizers and target networks, and ``update``.
+
+The trainer and evaluator only talk to these methods, so every algorithm plugs into the same
+training loop, evaluation, run records and analysis.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from zsrl_bench.batch import Batch
+
+
+class Agent:
+    """Base class of a training agent. Subclasses set ``self.model`` and optimizers.
+
+    Constructor signature every registered agent accepts:
+        ``Agent(cfg, obs_dim, action_dim, device, seed)`` where ``cfg`` is the method's config
+        dataclass instance.
+    """
+
+    model: torch.nn.Module
+    z_dim: int
+
+    def update(self, batch: Batch, step: int) -> dict[str, torch.Tensor]:
+        """One gradient step on ``batch``.
+
+        Returns scalar metrics as detached 0-dim tensors (not floats) so that no host-device sync
+        happens inside the update; the trainer converts them with ``float()`` only at log steps.
+        """
+        raise NotImplementedError
+
+    def set_dataset_stats(self, obs_mean: torch.Tensor, obs_std: torch.Tensor,
+                          action_mean: torch.Tensor, action_std: torch.Tensor) -> None:
+        """Dataset statistics before training ([o], [o], [a], [a]); the default ignores them."""
+
+    @torch.no_grad()
+    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """z for a task from labelled samples: next_obs [n, o], rewards [n] -> z [d]."""
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
+        """z for reaching a goal: goal_obs [o] -> z [d]."""
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Evaluation actions: obs [E, o], z [E, d] -> actions [E, a] in [-1, 1]."""
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def value_diagnostics(self, obs: torch.Tensor, action: torch.Tensor, future_obs: torch.Tensor,
+                          z: torch.Tensor) -> dict[str, torch.Tensor] | None:
+        """Optional M/Q diagnostics (paper Figure 1) for one task's z [d].
+
+        obs [n, o], action [n, a]: start pairs (s0, a0); future_obs [m, o]: states s+.
+        Returns {"M": [n*m] values F(s0,a0,z)^T B(s+), "Q": [n] values F(s0, pi(s0,z), z)^T z}, or
+        None when the method has no such quantities.
+        """
+        return None
+
+    def state_dict(self) -> dict[str, Any]:
+        """All training state: networks, targets, optimizers, RNG-dependent buffers."""
+        raise NotImplementedError
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        raise NotImplementedError

@@ -1,0 +1,83 @@
+"""The ``zsrl`` command: ``zsrl <command> key=value ...``."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any
+
+from zsrl_bench import commands
+from zsrl_bench.config import parse
+from zsrl_bench.errors import UserError
+
+
+@dataclass(frozen=True)
+class Command:
+    config_cls: type | None
+    run: Callable[[Any], None]
+    help: str
+
+
+@dataclass
+class _NoConfig:
+    pass
+
+
+def _list_algorithms(_: Any) -> None:
+    from zsrl_bench import registry
+
+    for name in registry.names():
+        spec = registry.get(name)
+        print(f"{name:<10s} {spec.description}")
+
+
+COMMANDS: dict[str, Command] = {
+    "collect": Command(commands.CollectConfig, commands.run_collect,
+                       "collect episodes in the ExORL format"),
+    "relabel": Command(commands.RelabelConfig, commands.run_relabel,
+                       "write per-task reward files from stored physics"),
+    "algorithms": Command(_NoConfig, _list_algorithms, "list the registered algorithms"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: zsrl <command> [key=value ...]", "", "commands:"]
+    lines += [f"  {name:<12s} {cmd.help}" for name, cmd in COMMANDS.items()]
+    lines += ["", "`zsrl <command> --help` lists a command's options."]
+    return "\n".join(lines)
+
+
+def _command_help(name: str, cmd: Command) -> str:
+    lines = [f"usage: zsrl {name} [key=value ...]", "", "options (default):"]
+    for f in fields(cmd.config_cls):  # type: ignore[arg-type]
+        default = f.default if f.default_factory is f.default_factory.__class__ else f.default
+        if callable(f.default_factory):  # type: ignore[misc]
+            default = f.default_factory()  # type: ignore[misc]
+        lines.append(f"  {f.name}={default}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"zsrl: unknown command {name!r}; known: {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    cmd = COMMANDS[name]
+    if rest and rest[0] in ("-h", "--help"):
+        print(_command_help(name, cmd))
+        return 0
+    try:
+        cmd.run(parse(cmd.config_cls, rest))  # type: ignore[arg-type]
+    except UserError as err:
+        print(f"zsrl {name}: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The data layer: ExORL-format episodes, loading, collection and relabeling."""

@@ -1,0 +1,200 @@
+"""Loading an ExORL-format dataset into torch tensors, with a memory-mapped cache.
+
+Rows: every episode contributes its T+1 stored rows to one array (observations [R, o], ...).
+Transitions are identified by the row of their *next* state r: (obs[r-1], action[r], obs[r],
+action[r+1]). The last transition of each episode has no next action, so it is dropped for every
+method alike (0.1 % of a 1000-step episode); the same transitions then serve all methods.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from zsrl_bench.atomic import atomic_open, write_json
+from zsrl_bench.batch import Batch
+from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
+from zsrl_bench.envs import DomainSpec
+
+SUBSAMPLE_SEED = 42  # the paper's 100k subsample uses a fixed seed, independent of the run seed
+_CACHE_VERSION = 1
+_ARRAYS = ("observations", "actions", "physics", "episode_starts")
+
+
+@dataclass
+class RawDataset:
+    """A dataset's stored rows as (possibly memory-mapped) numpy arrays.
+
+    Attributes:
+        observations: [R, o] float32, all T+1 rows of every episode, in sorted file order.
+        actions: [R, a] float32 (row 0 of each episode is the zero dummy).
+        physics: [R, p] float64 physics states.
+        episode_starts: [E + 1] int64 row offsets; episode e spans rows [starts[e], starts[e+1]).
+        files: [E] episode file paths in the same order.
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    physics: np.ndarray
+    episode_starts: np.ndarray
+    files: list[Path]
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.files)
+
+    def transition_rows(self) -> np.ndarray:
+        """[N] int64 next-state rows r of every transition that has a next action."""
+        usable = np.ones(self.episode_starts[-1], dtype=bool)
+        usable[self.episode_starts[:-1]] = False  # row 0 of an episode is no next state
+        usable[self.episode_starts[1:] - 1] = False  # the last row has no next action
+        return np.flatnonzero(usable)
+
+
+def _cache_key(files: list[Path]) -> str:
+    digest = hashlib.sha1(f"v{_CACHE_VERSION}".encode())
+    for path in files:
+        stat = path.stat()
+        digest.update(f"{path.name}:{stat.st_size}:{stat.st_mtime_ns};".encode())
+    return digest.hexdigest()[:16]
+
+
+def _build_rows(files: list[Path], spec: DomainSpec) -> dict[str, np.ndarray]:
+    observations, actions, physics, lengths = [], [], [], []
+    for path in files:
+        episode = read_episode(path)
+        obs = episode["observation"]
+        if obs.ndim != 2 or obs.shape[1] != spec.obs_dim:
+            width = obs.shape[1] if obs.ndim == 2 else obs.shape
+            raise DatasetError(f"{path}: observation width {width} does not match domain "
+                               f"{spec.name} ({spec.obs_dim}); is this the right domain's data?")
+        if episode["action"].shape[-1] != spec.action_dim:
+            raise DatasetError(f"{path}: action width {episode['action'].shape[-1]} does not match "
+                               f"domain {spec.name} ({spec.action_dim})")
+        if len(obs) < 3:
+            raise DatasetError(f"{path}: only {len(obs)} rows; an episode needs at least 3")
+        observations.append(obs.astype(np.float32, copy=False))
+        actions.append(episode["action"].astype(np.float32, copy=False))
+        physics.append(episode["physics"].astype(np.float64, copy=False))
+        lengths.append(len(obs))
+    return {
+        "observations": np.concatenate(observations),
+        "actions": np.concatenate(actions),
+        "physics": np.concatenate(physics),
+        "episode_starts": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+    }
+
+
+def _write_cache(cache: Path, arrays: dict[str, np.ndarray], files: list[Path]) -> None:
+    # Drop stale caches of this dataset first: the key changed because the files did.
+    if cache.parent.is_dir():
+        for old in cache.parent.iterdir():
+            if old.name != cache.name:
+                shutil.rmtree(old, ignore_errors=True)
+    for name, array in arrays.items():
+        with atomic_open(cache / f"{name}.npy") as handle:
+            np.save(handle, array)
+    # The manifest is written last: a cache without it is incomplete and is rebuilt.
+    write_json(cache / "manifest.json", {"files": [p.name for p in files]})
+
+
+def load_raw(dataset_path: Path, spec: DomainSpec, max_episodes: int | None = None,
+             use_cache: bool = True) -> RawDataset:
+    """Read the first ``max_episodes`` sorted episodes of a dataset (all when None).
+
+    With ``use_cache`` the stacked arrays are stored once in ``<dataset>/.cache/<key>/`` and
+    memory-mapped on later loads; the key changes when any episode file changes.
+    """
+    files = episode_files(dataset_path)
+    if max_episodes is not None:
+        if max_episodes < 1:
+            raise DatasetError(f"max_episodes={max_episodes}: must be at least 1")
+        files = files[:max_episodes]
+    cache = dataset_path / ".cache" / _cache_key(files)
+    if use_cache and (cache / "manifest.json").is_file():
+        arrays = {n: np.load(cache / f"{n}.npy", mmap_mode="r") for n in _ARRAYS}
+    else:
+        arrays = _build_rows(files, spec)
+        if use_cache:
+            try:
+                _write_cache(cache, arrays, files)
+            except OSError:
+                pass  # a read-only dataset folder still loads, just without a cache
+    return RawDataset(files=files, **arrays)
+
+
+def subsample_indices(num_transitions: int, size: int, seed: int = SUBSAMPLE_SEED) -> np.ndarray:
+    """[size] sorted transition indices drawn uniformly without replacement (fixed seed)."""
+    if size > num_transitions:
+        raise DatasetError(f"subsample={size} exceeds the dataset's {num_transitions} transitions; "
+                           f"use a smaller subsample or a larger dataset")
+    return np.sort(np.random.default_rng(seed).choice(num_transitions, size, replace=False))
+
+
+class OfflineDataset:
+    """Transitions of one dataset as torch tensors on a device, sampled in batches.
+
+    Attributes:
+        observations: [R, o] float32, actions: [R, a] float32 (all stored rows).
+        rows: [N] int64 next-state row of every usable transition.
+        episode_end: [N] int64 last row of each transition's episode (for future-state goals).
+    """
+
+    def __init__(self, raw: RawDataset, device: str | torch.device = "cpu",
+                 subsample: int | None = None):
+        self.raw = raw
+        self.device = torch.device(device)
+        rows = raw.transition_rows()
+        if subsample:
+            rows = rows[subsample_indices(len(rows), subsample)]
+        episode = np.searchsorted(raw.episode_starts, rows, side="right") - 1
+        self.rows_np = rows
+        self.observations = torch.as_tensor(np.ascontiguousarray(raw.observations),
+                                            device=self.device)
+        self.actions = torch.as_tensor(np.ascontiguousarray(raw.actions), device=self.device)
+        self.rows = torch.as_tensor(rows, device=self.device)
+        self.episode_end = torch.as_tensor(raw.episode_starts[episode + 1] - 1, device=self.device)
+
+    def __len__(self) -> int:
+        return len(self.rows_np)
+
+    @property
+    def obs_dim(self) -> int:
+        return self.observations.shape[1]
+
+    @property
+    def action_dim(self) -> int:
+        return self.actions.shape[1]
+
+    def batch_at(self, transitions: torch.Tensor) -> Batch:
+        """The batch of transition indices [B] (indices into ``rows``)."""
+        row = self.rows[transitions]
+        return Batch(obs=self.observations[row - 1], action=self.actions[row],
+                     next_obs=self.observations[row], next_action=self.actions[row + 1],
+                     index=row)
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> Batch:
+        """A uniform batch of ``batch_size`` transitions (with replacement), no Python loop."""
+        idx = torch.randint(len(self), (batch_size,), generator=generator, device=self.device)
+        return self.batch_at(idx)
+
+    def statistics(self) -> dict[str, torch.Tensor]:
+        """Mean and std of observations [o] and actions [a] over the usable transitions."""
+        obs = self.observations[self.rows - 1]
+        act = self.actions[self.rows]
+        return {"obs_mean": obs.mean(0), "obs_std": obs.std(0),
+                "action_mean": act.mean(0), "action_std": act.std(0)}
+
+    def describe(self) -> dict[str, object]:
+        return {"episodes": self.raw.num_episodes, "rows": int(self.raw.observations.shape[0]),
+                "transitions": len(self), "obs_dim": self.obs_dim, "action_dim": self.action_dim}
+
+
+def dataset_fingerprint(raw: RawDataset) -> str:
+    """A short id of the exact files a dataset was built from (for run records)."""
+    return _cache_key(raw.files)

@@ -1,0 +1,114 @@
+"""Rewards of any task from stored physics states, as ExORL relabels.
+
+For each physics row: set the state, recompute derived quantities (``mj_forward``), and evaluate
+the domain's reward function, which returns every task's reward at once. ExORL also fills row 0
+with r(physics[0]). Observations are never recomputed from physics (quadruped's IMU depends on
+ctrl).
+
+Reward files: ``<dataset>/rewards/<task>/<episode stem>.npy`` with T+1 float32 values.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from zsrl_bench.atomic import atomic_open
+from zsrl_bench.data.exorl import episode_files, read_episode
+from zsrl_bench.envs import check_tasks, get_domain
+
+
+class PhysicsRewarder:
+    """Evaluates a domain's task rewards on physics states [n, p] -> {task: [n] float32}."""
+
+    def __init__(self, domain: str):
+        self._domain = get_domain(domain)
+        self._physics = self._domain.make_physics()
+
+    def __call__(self, states: np.ndarray, tasks: Sequence[str]) -> dict[str, np.ndarray]:
+        physics = self._physics
+        out = np.empty((len(tasks), len(states)), np.float32)
+        for i, state in enumerate(np.asarray(states, np.float64)):
+            # Equivalent to ExORL's reset_context + set_state: rewards depend only on
+            # qpos/qvel/act and mj_forward recomputes every derived quantity from them.
+            physics.set_state(state)
+            physics.forward()
+            values = self._domain.task_rewards(physics)
+            for j, task in enumerate(tasks):
+                out[j, i] = values[task]
+        return dict(zip(tasks, out, strict=True))
+
+
+def reward_path(dataset_path: Path, task: str, episode_file: Path) -> Path:
+    return dataset_path / "rewards" / task / f"{episode_file.stem}.npy"
+
+
+def _save_rewards(path: Path, rewards: np.ndarray) -> None:
+    with atomic_open(path, "wb") as handle:
+        np.save(handle, rewards.astype(np.float32))
+
+
+_WORKER: PhysicsRewarder | None = None
+
+
+def _init_worker(domain: str) -> None:
+    global _WORKER
+    _WORKER = PhysicsRewarder(domain)
+
+
+def _relabel_file(dataset_path: Path, path: Path, tasks: Sequence[str]
+                  ) -> dict[str, tuple[float, int]]:
+    """Write one episode's reward files; returns {task: (reward sum, rows)}."""
+    assert _WORKER is not None
+    physics = read_episode(path, keys=("physics",))["physics"]
+    rewards = _WORKER(physics, tasks)
+    for task, values in rewards.items():
+        _save_rewards(reward_path(dataset_path, task, path), values)
+    return {task: (float(values.sum()), len(values)) for task, values in rewards.items()}
+
+
+def relabel(dataset_path: Path, domain: str, tasks: Sequence[str], workers: int = 1,
+            progress: Any = None) -> dict[str, float]:
+    """Write reward files of ``tasks`` for every episode; returns the per-task mean reward.
+
+    ``workers`` > 1 splits the episode files over that many processes.
+    """
+    tasks = check_tasks(domain, list(tasks))
+    files = episode_files(dataset_path)
+    totals = {task: [0.0, 0] for task in tasks}
+
+    def add(result: dict[str, tuple[float, int]]) -> None:
+        for task, (total, count) in result.items():
+            totals[task][0] += total
+            totals[task][1] += count
+        if progress is not None:
+            progress()
+
+    if workers <= 1:
+        _init_worker(domain)
+        for path in files:
+            add(_relabel_file(dataset_path, path, tasks))
+    else:
+        # fork: workers start instantly and inherit nothing GL- or torch-threaded from us
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        with ProcessPoolExecutor(max_workers=min(workers, os.cpu_count() or workers),
+                                 mp_context=multiprocessing.get_context(method),
+                                 initializer=_init_worker, initargs=(domain,)) as pool:
+            futures = [pool.submit(_relabel_file, dataset_path, p, tasks) for p in files]
+            for future in futures:
+                add(future.result())
+    return {task: total / max(count, 1) for task, (total, count) in totals.items()}
+
+
+def load_rewards(dataset_path: Path, files: Sequence[Path], task: str) -> np.ndarray | None:
+    """Concatenated reward files of ``task`` for ``files``: [R] float32, None if one is missing."""
+    paths = [reward_path(dataset_path, task, f) for f in files]
+    if not all(p.is_file() for p in paths):
+        return None
+    return np.concatenate([np.load(p) for p in paths])

@@ -1,0 +1,55 @@
+"""The domains and their tasks: environments and per-domain reward functions."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from zsrl_bench.envs import jaco, quadruped, walker
+from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardFn
+from zsrl_bench.errors import UserError
+
+
+@dataclass(frozen=True)
+class Domain:
+    """A domain: its static spec, how to build an env, and its reward function."""
+
+    spec: DomainSpec
+    make_env: Callable[[str, int], DomainEnv]
+    make_physics: Callable[[], Any]
+    task_rewards: RewardFn
+
+
+DOMAINS: dict[str, Domain] = {
+    "walker": Domain(walker.SPEC, walker.make_env, walker.make_physics, walker.task_rewards),
+    "quadruped": Domain(quadruped.SPEC, quadruped.make_env, quadruped.make_physics,
+                        quadruped.task_rewards),
+    "jaco": Domain(jaco.SPEC, jaco.make_env, jaco.make_physics, jaco.task_rewards),
+}
+
+
+def get_domain(name: str) -> Domain:
+    """The domain ``name``; an unknown name raises a one-line error listing the known ones."""
+    if name not in DOMAINS:
+        raise UserError(f"unknown domain {name!r}; known: {', '.join(DOMAINS)}")
+    return DOMAINS[name]
+
+
+def check_tasks(domain: str, tasks: list[str] | tuple[str, ...]) -> list[str]:
+    """Validate task names of ``domain``; an unknown one lists the domain's tasks."""
+    known = get_domain(domain).spec.tasks
+    for task in tasks:
+        if task not in known:
+            raise UserError(f"unknown task {task!r} for domain {domain}; known: {', '.join(known)}")
+    return list(tasks)
+
+
+def make_env(domain: str, task: str, seed: int = 0) -> DomainEnv:
+    """An environment of ``domain`` rewarding ``task``, seeded by ``seed``."""
+    check_tasks(domain, [task])
+    return get_domain(domain).make_env(task, seed)
+
+
+__all__ = ["DOMAINS", "Domain", "DomainEnv", "DomainSpec", "check_tasks", "get_domain",
+           "make_env"]

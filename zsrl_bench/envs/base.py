@@ -1,0 +1,90 @@
+"""A thin, uniform wrapper over dm_control environments, as ExORL saw them.
+
+Agents act in [-1, 1]; the wrapper scales actions to the actuator ranges (ExORL's action-scale
+wrapper) and returns flat float32 observations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+RewardFn = Callable[[Any], dict[str, float]]
+
+
+@dataclass(frozen=True)
+class DomainSpec:
+    """Static facts about a domain.
+
+    Attributes:
+        name: domain name (``walker``).
+        tasks: the domain's evaluation tasks, in the paper's order.
+        obs_dim, action_dim, physics_dim: widths of observation, action and ``physics.get_state()``.
+        episode_length: number of agent steps T of one episode.
+    """
+
+    name: str
+    tasks: tuple[str, ...]
+    obs_dim: int
+    action_dim: int
+    physics_dim: int
+    episode_length: int
+
+
+def flatten_observation(observation: dict[str, np.ndarray], keys: Sequence[str] | None = None
+                        ) -> np.ndarray:
+    """Concatenate an observation dict (in its own order, or ``keys``) into float32 [o]."""
+    names = list(observation) if keys is None else keys
+    return np.concatenate([np.asarray(observation[k], dtype=np.float64).ravel() for k in names]
+                          ).astype(np.float32)
+
+
+class DomainEnv:
+    """One episode-based environment of a domain/task with the agent-side conventions.
+
+    ``step`` takes an action [a] in [-1, 1] and returns (obs [o] float32, reward, done).
+    ``physics_state`` returns ``physics.get_state()`` [p] float64, as ExORL stores it.
+    """
+
+    def __init__(self, dm_env: Any, spec: DomainSpec, obs_keys: Sequence[str] | None = None):
+        self._env = dm_env
+        self.spec = spec
+        self._obs_keys = obs_keys
+        action_spec = dm_env.action_spec()
+        self._low = np.asarray(action_spec.minimum, dtype=np.float64)
+        self._high = np.asarray(action_spec.maximum, dtype=np.float64)
+
+    @property
+    def physics(self) -> Any:
+        # Composer environments build a new physics object at every reset: never cache it.
+        return self._env.physics
+
+    def scale_action(self, action: np.ndarray) -> np.ndarray:
+        """Map [-1, 1] to the actuator range [low, high] (clipping out-of-range values)."""
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        return self._low + (a + 1.0) * 0.5 * (self._high - self._low)
+
+    def reset(self) -> np.ndarray:
+        time_step = self._env.reset()
+        return flatten_observation(time_step.observation, self._obs_keys)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        time_step = self._env.step(self.scale_action(action))
+        obs = flatten_observation(time_step.observation, self._obs_keys)
+        return obs, float(time_step.reward or 0.0), bool(time_step.last())
+
+    def physics_state(self) -> np.ndarray:
+        return np.asarray(self.physics.get_state(), dtype=np.float64).copy()
+
+
+class RewardTask:
+    """Mixin for dm_control tasks whose reward comes from the domain's reward function."""
+
+    reward_fn: RewardFn
+    task_name: str
+
+    def get_reward(self, physics: Any) -> float:
+        return self.reward_fn(physics)[self.task_name]

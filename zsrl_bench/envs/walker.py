@@ -1,0 +1,68 @@
+"""Walker: dm_control's planar walker with ExORL's four tasks (stand, walk, run, flip)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dm_control.rl import control
+from dm_control.suite import walker as suite_walker
+from dm_control.utils.rewards import tolerance
+
+from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+
+SPEC = DomainSpec("walker", ("stand", "walk", "run", "flip"), obs_dim=24, action_dim=6,
+                  physics_dim=18, episode_length=1000)
+
+STAND_HEIGHT = 1.2
+WALK_SPEED = 1.0
+RUN_SPEED = 8.0
+SPIN_SPEED = 5.0
+_TIME_LIMIT = 25.0
+_CONTROL_TIMESTEP = 0.025
+
+
+def task_rewards(physics: Any) -> dict[str, float]:
+    """Every walker task's reward from a physics whose derived quantities are up to date."""
+    data, model = physics.data, physics.model
+    torso = model.name2id("torso", "body")
+    standing = tolerance(data.xpos[torso, 2], (STAND_HEIGHT, float("inf")),
+                         margin=STAND_HEIGHT / 2)
+    upright = (1.0 + data.xmat[torso, 8]) / 2.0  # xmat[zz]
+    stand = (3.0 * standing + upright) / 4.0
+    sensor = model.name2id("torso_subtreelinvel", "sensor")
+    velocity_x = data.sensordata[model.sensor_adr[sensor]]
+    angular_momentum_y = data.subtree_angmom[torso, 1]
+
+    def moving(speed: float) -> float:
+        return tolerance(velocity_x, (speed, float("inf")), margin=speed / 2,
+                         value_at_margin=0.5, sigmoid="linear")
+
+    spin = tolerance(angular_momentum_y, (SPIN_SPEED, float("inf")), margin=SPIN_SPEED,
+                     value_at_margin=0.0, sigmoid="linear")
+    return {
+        "stand": float(stand),
+        "walk": float(stand * (5.0 * moving(WALK_SPEED) + 1.0) / 6.0),
+        "run": float(stand * (5.0 * moving(RUN_SPEED) + 1.0) / 6.0),
+        "flip": float(stand * (5.0 * spin + 1.0) / 6.0),
+    }
+
+
+class _WalkerTask(RewardTask, suite_walker.PlanarWalker):
+    """The suite's walker task (initial state, observations) with our reward function."""
+
+    reward_fn = staticmethod(task_rewards)
+
+    def __init__(self, task: str, random: Any = None):
+        # The suite's move speed only matters to its own reward, which we replace.
+        super().__init__(move_speed=0.0, random=random)
+        self.task_name = task
+
+
+def make_physics() -> suite_walker.Physics:
+    return suite_walker.Physics.from_xml_string(*suite_walker.get_model_and_assets())
+
+
+def make_env(task: str, seed: int) -> DomainEnv:
+    env = control.Environment(make_physics(), _WalkerTask(task, random=seed),
+                              time_limit=_TIME_LIMIT, control_timestep=_CONTROL_TIMESTEP)
+    return DomainEnv(env, SPEC)

@@ -1,0 +1,5 @@
+"""User-facing errors: printed as one line by the CLI, never as a traceback."""
+
+
+class UserError(ValueError):
+    """Bad input (a file, field or value); the message names it and says what to do."""

@@ -1,0 +1,69 @@
+"""The algorithm registry: a method registers its name, config dataclass and agent class."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TypeVar
+
+from zsrl_bench.agent import Agent
+from zsrl_bench.errors import UserError
+
+
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """What the trainer needs to build a method."""
+
+    name: str
+    config_cls: type
+    agent_cls: type[Agent]
+    description: str
+
+
+_REGISTRY: dict[str, AlgorithmSpec] = {}
+_PLUGINS_LOADED = False
+
+A = TypeVar("A", bound=type)
+
+
+def register(name: str, config_cls: type, description: str = "") -> Callable[[A], A]:
+    """Class decorator: ``@register("fb", FBConfig, "Forward-backward")`` on an Agent subclass."""
+
+    def wrap(agent_cls: A) -> A:
+        if name in _REGISTRY and _REGISTRY[name].agent_cls is not agent_cls:
+            raise ValueError(f"algorithm {name!r} is registered twice "
+                             f"({_REGISTRY[name].agent_cls.__module__} and {agent_cls.__module__})")
+        _REGISTRY[name] = AlgorithmSpec(name, config_cls, agent_cls, description)
+        return agent_cls
+
+    return wrap
+
+
+def load_plugins() -> None:
+    """Import every module of the ``algorithms`` package so that each registers itself."""
+    global _PLUGINS_LOADED
+    if _PLUGINS_LOADED:
+        return
+    import algorithms
+
+    for info in pkgutil.iter_modules(algorithms.__path__):
+        if not info.name.startswith("_"):
+            importlib.import_module(f"algorithms.{info.name}")
+    _PLUGINS_LOADED = True
+
+
+def names() -> list[str]:
+    """Sorted names of every registered algorithm."""
+    load_plugins()
+    return sorted(_REGISTRY)
+
+
+def get(name: str) -> AlgorithmSpec:
+    """The spec of ``name``; an unknown name raises a one-line error listing the known ones."""
+    load_plugins()
+    if name not in _REGISTRY:
+        known = ", ".join(sorted(_REGISTRY)) or "none"
+        raise UserError(f"unknown algorithm {name!r}; known: {known}")
+    return _REGISTRY[name]
