@@ -56,13 +56,15 @@ class Agent:
         raise NotImplementedError
 
     @torch.no_grad()
-    def value_diagnostics(self, obs: torch.Tensor, action: torch.Tensor, future_obs: torch.Tensor,
-                          z: torch.Tensor) -> dict[str, torch.Tensor] | None:
+    def value_diagnostics(self, start_obs: torch.Tensor, start_action: torch.Tensor,
+                          future_obs: torch.Tensor, state_obs: torch.Tensor, z: torch.Tensor
+                          ) -> dict[str, torch.Tensor] | None:
         """Optional M/Q diagnostics (paper Figure 1) for one task's z [d].
 
-        obs [n, o], action [n, a]: start pairs (s0, a0); future_obs [m, o]: states s+.
-        Returns {"M": [n*m] values F(s0,a0,z)^T B(s+), "Q": [n] values F(s0, pi(s0,z), z)^T z}, or
-        None when the method has no such quantities.
+        start_obs [n, o], start_action [n, a]: episode-start pairs (s0, a0); future_obs [m, o]:
+        states s+; state_obs [k, o]: dataset states. Returns {"M": [n*m] values
+        F(s0, a0, z)^T B(s+), "Q": [k] values F(s, pi(s, z), z)^T z}, or None when the method has
+        no such quantities.
         """
         return None
 

@@ -15,10 +15,13 @@ os.umask(_UMASK)
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO[Any]]:
+def atomic_open(path: str | os.PathLike, mode: str = "wb", durable: bool = True
+                ) -> Iterator[IO[Any]]:
     """Open a temp file beside ``path``; on success it replaces ``path``, on error it is removed.
 
     The temp name starts with '.' and ends in '.tmp' so globs like ``*.npz`` never see it.
+    ``durable=False`` skips the fsync: still never half-written after a crash of the process,
+    but not guaranteed to survive a power loss (for cheap derived files such as rewards).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -28,7 +31,8 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO[Any]]:
         with os.fdopen(fd, mode) as handle:
             yield handle
             handle.flush()
-            os.fsync(handle.fileno())
+            if durable:
+                os.fsync(handle.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

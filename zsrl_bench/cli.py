@@ -10,6 +10,7 @@ from typing import Any
 from zsrl_bench import commands
 from zsrl_bench.config import parse
 from zsrl_bench.errors import UserError
+from zsrl_bench.train import EvalConfig, RunFailed, TrainConfig, run_eval, run_train
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,8 @@ COMMANDS: dict[str, Command] = {
                        "collect episodes in the ExORL format"),
     "relabel": Command(commands.RelabelConfig, commands.run_relabel,
                        "write per-task reward files from stored physics"),
+    "train": Command(TrainConfig, run_train, "train one method offline and evaluate it zero-shot"),
+    "eval": Command(EvalConfig, run_eval, "re-evaluate a run's latest checkpoint"),
     "algorithms": Command(_NoConfig, _list_algorithms, "list the registered algorithms"),
 }
 
@@ -76,6 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as err:
         print(f"zsrl {name}: error: {err}", file=sys.stderr)
         return 2
+    except RunFailed as err:
+        print(f"zsrl {name}: {err}", file=sys.stderr)
+        return 1
     return 0
 
 

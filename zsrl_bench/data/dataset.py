@@ -64,18 +64,22 @@ def _cache_key(files: list[Path]) -> str:
     return digest.hexdigest()[:16]
 
 
+def _check_widths(where: Path, obs: np.ndarray, action: np.ndarray, spec: DomainSpec) -> None:
+    if obs.ndim != 2 or obs.shape[1] != spec.obs_dim:
+        width = obs.shape[1] if obs.ndim == 2 else obs.shape
+        raise DatasetError(f"{where}: observation width {width} does not match domain "
+                           f"{spec.name} ({spec.obs_dim}); is this the right domain's data?")
+    if action.shape[-1] != spec.action_dim:
+        raise DatasetError(f"{where}: action width {action.shape[-1]} does not match "
+                           f"domain {spec.name} ({spec.action_dim})")
+
+
 def _build_rows(files: list[Path], spec: DomainSpec) -> dict[str, np.ndarray]:
     observations, actions, physics, lengths = [], [], [], []
     for path in files:
         episode = read_episode(path)
         obs = episode["observation"]
-        if obs.ndim != 2 or obs.shape[1] != spec.obs_dim:
-            width = obs.shape[1] if obs.ndim == 2 else obs.shape
-            raise DatasetError(f"{path}: observation width {width} does not match domain "
-                               f"{spec.name} ({spec.obs_dim}); is this the right domain's data?")
-        if episode["action"].shape[-1] != spec.action_dim:
-            raise DatasetError(f"{path}: action width {episode['action'].shape[-1]} does not match "
-                               f"domain {spec.name} ({spec.action_dim})")
+        _check_widths(path, obs, episode["action"], spec)
         if len(obs) < 3:
             raise DatasetError(f"{path}: only {len(obs)} rows; an episode needs at least 3")
         observations.append(obs.astype(np.float32, copy=False))
@@ -117,7 +121,10 @@ def load_raw(dataset_path: Path, spec: DomainSpec, max_episodes: int | None = No
         files = files[:max_episodes]
     cache = dataset_path / ".cache" / _cache_key(files)
     if use_cache and (cache / "manifest.json").is_file():
-        arrays = {n: np.load(cache / f"{n}.npy", mmap_mode="r") for n in _ARRAYS}
+        # Copy-on-write: torch tensors may share these pages, and a write never reaches the cache.
+        arrays = {n: np.load(cache / f"{n}.npy", mmap_mode="c") for n in _ARRAYS}
+        # The cache is keyed by the files only: the same files read as another domain must fail.
+        _check_widths(dataset_path, arrays["observations"], arrays["actions"], spec)
     else:
         arrays = _build_rows(files, spec)
         if use_cache:

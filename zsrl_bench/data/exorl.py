@@ -14,6 +14,7 @@ from __future__ import annotations
 import datetime
 import re
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +70,7 @@ def read_episode(path: Path, keys: tuple[str, ...] = KEYS) -> dict[str, np.ndarr
             episode = {k: npz[k] for k in keys}
     except DatasetError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as err:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as err:
         raise DatasetError(f"corrupt or truncated episode file {path} ({type(err).__name__}: "
                            f"{err}); delete it, or re-download/re-collect it") from err
     rows = {k: len(v) for k, v in episode.items()}

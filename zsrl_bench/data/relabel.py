@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from zsrl_bench.atomic import atomic_open
-from zsrl_bench.data.exorl import episode_files, read_episode
+from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.envs import check_tasks, get_domain
 
 
@@ -29,20 +29,23 @@ class PhysicsRewarder:
 
     def __init__(self, domain: str):
         self._domain = get_domain(domain)
+        self.spec = self._domain.spec
         self._physics = self._domain.make_physics()
 
     def __call__(self, states: np.ndarray, tasks: Sequence[str]) -> dict[str, np.ndarray]:
         physics = self._physics
-        out = np.empty((len(tasks), len(states)), np.float32)
-        for i, state in enumerate(np.asarray(states, np.float64)):
+        inputs = []
+        for state in np.asarray(states, np.float64):
             # Equivalent to ExORL's reset_context + set_state: rewards depend only on
             # qpos/qvel/act and mj_forward recomputes every derived quantity from them.
             physics.set_state(state)
             physics.forward()
-            values = self._domain.task_rewards(physics)
-            for j, task in enumerate(tasks):
-                out[j, i] = values[task]
-        return dict(zip(tasks, out, strict=True))
+            inputs.append(self._domain.reward_inputs(physics))
+        if not inputs:
+            return {task: np.zeros(0, np.float32) for task in tasks}
+        # Same formulas as task_rewards(physics), evaluated once over all states.
+        values = self._domain.rewards_from_inputs(np.stack(inputs))
+        return {task: np.asarray(values[task], np.float32) for task in tasks}
 
 
 def reward_path(dataset_path: Path, task: str, episode_file: Path) -> Path:
@@ -50,7 +53,7 @@ def reward_path(dataset_path: Path, task: str, episode_file: Path) -> Path:
 
 
 def _save_rewards(path: Path, rewards: np.ndarray) -> None:
-    with atomic_open(path, "wb") as handle:
+    with atomic_open(path, "wb", durable=False) as handle:
         np.save(handle, rewards.astype(np.float32))
 
 
@@ -67,6 +70,11 @@ def _relabel_file(dataset_path: Path, path: Path, tasks: Sequence[str]
     """Write one episode's reward files; returns {task: (reward sum, rows)}."""
     assert _WORKER is not None
     physics = read_episode(path, keys=("physics",))["physics"]
+    spec = _WORKER.spec
+    if physics.ndim != 2 or physics.shape[1] != spec.physics_dim:
+        width = physics.shape[1] if physics.ndim == 2 else physics.shape
+        raise DatasetError(f"{path}: physics width {width} does not match domain "
+                           f"{spec.name} ({spec.physics_dim}); is this the right domain's data?")
     rewards = _WORKER(physics, tasks)
     for task, values in rewards.items():
         _save_rewards(reward_path(dataset_path, task, path), values)

@@ -6,6 +6,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from zsrl_bench.envs import jaco, quadruped, walker
 from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardFn
 from zsrl_bench.errors import UserError
@@ -13,19 +15,30 @@ from zsrl_bench.errors import UserError
 
 @dataclass(frozen=True)
 class Domain:
-    """A domain: its static spec, how to build an env, and its reward function."""
+    """A domain: its static spec, how to build an env, and its reward function.
+
+    ``task_rewards(physics)`` gives every task's reward from one physics state; it is
+    ``rewards_from_inputs(reward_inputs(physics))``, split so that relabeling can read the few
+    inputs [k] of many states and evaluate the rewards once, vectorised over [n, k].
+    """
 
     spec: DomainSpec
     make_env: Callable[[str, int], DomainEnv]
     make_physics: Callable[[], Any]
     task_rewards: RewardFn
+    reward_inputs: Callable[[Any], np.ndarray]
+    rewards_from_inputs: Callable[[np.ndarray], dict[str, Any]]
+
+
+def _domain(module: Any) -> Domain:
+    return Domain(module.SPEC, module.make_env, module.make_physics, module.task_rewards,
+                  module.reward_inputs, module.rewards_from_inputs)
 
 
 DOMAINS: dict[str, Domain] = {
-    "walker": Domain(walker.SPEC, walker.make_env, walker.make_physics, walker.task_rewards),
-    "quadruped": Domain(quadruped.SPEC, quadruped.make_env, quadruped.make_physics,
-                        quadruped.task_rewards),
-    "jaco": Domain(jaco.SPEC, jaco.make_env, jaco.make_physics, jaco.task_rewards),
+    "walker": _domain(walker),
+    "quadruped": _domain(quadruped),
+    "jaco": _domain(jaco),
 }
 
 

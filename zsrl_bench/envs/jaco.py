@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from dm_control import composer
+from dm_control import composer, mjcf
 from dm_control.manipulation import reach
 from dm_control.manipulation.shared import arenas, constants, observations, robots, workspaces
 from dm_control.utils.rewards import tolerance
@@ -37,12 +37,23 @@ OBS_KEYS = (
 )
 
 
+def reward_inputs(physics: Any) -> np.ndarray:
+    """[3] the TCP (pinch site) position, from a physics whose kinematics are up to date."""
+    return np.array(physics.data.site_xpos[physics.model.name2id(TCP_SITE, "site")])
+
+
+def rewards_from_inputs(inputs: np.ndarray) -> dict[str, Any]:
+    """Every task's reward from ``reward_inputs`` [3], or a stack of them [n, 3] (vectorised)."""
+    tcp = np.asarray(inputs)
+    return {task: tolerance(np.linalg.norm(tcp - np.asarray(target), axis=-1),
+                            (0.0, TARGET_RADIUS), margin=TARGET_RADIUS)
+            for task, target in TARGETS.items()}
+
+
 def task_rewards(physics: Any) -> dict[str, float]:
     """Every jaco task's reward from a physics whose kinematics are up to date."""
-    tcp = physics.data.site_xpos[physics.model.name2id(TCP_SITE, "site")]
-    return {task: float(tolerance(np.linalg.norm(tcp - np.asarray(target)),
-                                  (0.0, TARGET_RADIUS), margin=TARGET_RADIUS))
-            for task, target in TARGETS.items()}
+    rewards = rewards_from_inputs(reward_inputs(physics))
+    return {task: float(value) for task, value in rewards.items()}
 
 
 class _FixedReach(RewardTask, reach.Reach):
@@ -72,8 +83,9 @@ def make_env(task: str, seed: int) -> DomainEnv:
 
 
 def make_physics() -> Any:
-    """A physics for relabeling: the target site is not used by ``task_rewards``."""
-    env = composer.Environment(_make_task(SPEC.tasks[0]), time_limit=_TIME_LIMIT, random_state=0,
-                               strip_singleton_obs_buffer_dim=True)
-    env.reset()
-    return env.physics
+    """A physics for relabeling: the target site is not used by ``task_rewards``.
+
+    Compiled from the task's MJCF model as ``composer.Environment`` does. (An environment's
+    ``physics`` is only a weak proxy: it dies with the environment, so it is not returned.)
+    """
+    return mjcf.Physics.from_mjcf_model(_make_task(SPEC.tasks[0]).root_entity.mjcf_model)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from dm_control.rl import control
 from dm_control.suite import common
 from dm_control.suite import quadruped as suite_quadruped
@@ -25,28 +26,39 @@ _TIME_LIMIT = 20.0
 _CONTROL_TIMESTEP = 0.02
 
 
-def task_rewards(physics: Any) -> dict[str, float]:
-    """Every quadruped task's reward from a physics whose derived quantities are up to date."""
+def reward_inputs(physics: Any) -> np.ndarray:
+    """[3] the quantities the rewards depend on: torso zz, velocimeter x, centre-of-mass height
+    (from a physics whose derived quantities are up to date)."""
     data, model = physics.data, physics.model
     torso = model.name2id("torso", "body")
-    upright = tolerance(data.xmat[torso, 8], (1.0, float("inf")), sigmoid="linear", margin=2.0,
-                        value_at_margin=0.0)
-    sensor = model.name2id("velocimeter", "sensor")
-    velocity_x = data.sensordata[model.sensor_adr[sensor]]
-    com_height = data.subtree_com[torso, 2]
+    velocity_x = data.sensordata[model.sensor_adr[model.name2id("velocimeter", "sensor")]]
+    return np.array([data.xmat[torso, 8], velocity_x, data.subtree_com[torso, 2]])
 
-    def moving(speed: float) -> float:
+
+def rewards_from_inputs(inputs: np.ndarray) -> dict[str, Any]:
+    """Every task's reward from ``reward_inputs`` [3], or a stack of them [n, 3] (vectorised)."""
+    torso_zz, velocity_x, com_height = np.moveaxis(np.asarray(inputs), -1, 0)
+    upright = tolerance(torso_zz, (1.0, float("inf")), sigmoid="linear", margin=2.0,
+                        value_at_margin=0.0)
+
+    def moving(speed: float) -> Any:
         return tolerance(velocity_x, (speed, float("inf")), margin=speed, value_at_margin=0.5,
                          sigmoid="linear")
 
     jumping = tolerance(com_height, (JUMP_HEIGHT, float("inf")), margin=JUMP_HEIGHT,
                         value_at_margin=0.5, sigmoid="linear")
     return {
-        "stand": float(upright),
-        "walk": float(upright * moving(WALK_SPEED)),
-        "run": float(upright * moving(RUN_SPEED)),
-        "jump": float(upright * jumping),
+        "stand": upright,
+        "walk": upright * moving(WALK_SPEED),
+        "run": upright * moving(RUN_SPEED),
+        "jump": upright * jumping,
     }
+
+
+def task_rewards(physics: Any) -> dict[str, float]:
+    """Every quadruped task's reward from a physics whose derived quantities are up to date."""
+    rewards = rewards_from_inputs(reward_inputs(physics))
+    return {task: float(value) for task, value in rewards.items()}
 
 
 class _QuadrupedTask(RewardTask, suite_quadruped.Move):

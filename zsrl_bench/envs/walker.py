@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from dm_control.rl import control
 from dm_control.suite import walker as suite_walker
 from dm_control.utils.rewards import tolerance
@@ -21,30 +22,41 @@ _TIME_LIMIT = 25.0
 _CONTROL_TIMESTEP = 0.025
 
 
-def task_rewards(physics: Any) -> dict[str, float]:
-    """Every walker task's reward from a physics whose derived quantities are up to date."""
+def reward_inputs(physics: Any) -> np.ndarray:
+    """[4] the quantities the rewards depend on: torso height, torso zz, subtree x velocity,
+    subtree angular momentum y (from a physics whose derived quantities are up to date)."""
     data, model = physics.data, physics.model
     torso = model.name2id("torso", "body")
-    standing = tolerance(data.xpos[torso, 2], (STAND_HEIGHT, float("inf")),
-                         margin=STAND_HEIGHT / 2)
-    upright = (1.0 + data.xmat[torso, 8]) / 2.0  # xmat[zz]
-    stand = (3.0 * standing + upright) / 4.0
-    sensor = model.name2id("torso_subtreelinvel", "sensor")
-    velocity_x = data.sensordata[model.sensor_adr[sensor]]
-    angular_momentum_y = data.subtree_angmom[torso, 1]
+    velocity_x = data.sensordata[model.sensor_adr[model.name2id("torso_subtreelinvel", "sensor")]]
+    return np.array([data.xpos[torso, 2], data.xmat[torso, 8], velocity_x,
+                     data.subtree_angmom[torso, 1]])
 
-    def moving(speed: float) -> float:
+
+def rewards_from_inputs(inputs: np.ndarray) -> dict[str, Any]:
+    """Every task's reward from ``reward_inputs`` [4], or a stack of them [n, 4] (vectorised)."""
+    height, torso_zz, velocity_x, angular_momentum_y = np.moveaxis(np.asarray(inputs), -1, 0)
+    standing = tolerance(height, (STAND_HEIGHT, float("inf")), margin=STAND_HEIGHT / 2)
+    upright = (1.0 + torso_zz) / 2.0
+    stand = (3.0 * standing + upright) / 4.0
+
+    def moving(speed: float) -> Any:
         return tolerance(velocity_x, (speed, float("inf")), margin=speed / 2,
                          value_at_margin=0.5, sigmoid="linear")
 
     spin = tolerance(angular_momentum_y, (SPIN_SPEED, float("inf")), margin=SPIN_SPEED,
                      value_at_margin=0.0, sigmoid="linear")
     return {
-        "stand": float(stand),
-        "walk": float(stand * (5.0 * moving(WALK_SPEED) + 1.0) / 6.0),
-        "run": float(stand * (5.0 * moving(RUN_SPEED) + 1.0) / 6.0),
-        "flip": float(stand * (5.0 * spin + 1.0) / 6.0),
+        "stand": stand,
+        "walk": stand * (5.0 * moving(WALK_SPEED) + 1.0) / 6.0,
+        "run": stand * (5.0 * moving(RUN_SPEED) + 1.0) / 6.0,
+        "flip": stand * (5.0 * spin + 1.0) / 6.0,
     }
+
+
+def task_rewards(physics: Any) -> dict[str, float]:
+    """Every walker task's reward from a physics whose derived quantities are up to date."""
+    rewards = rewards_from_inputs(reward_inputs(physics))
+    return {task: float(value) for task, value in rewards.items()}
 
 
 class _WalkerTask(RewardTask, suite_walker.PlanarWalker):

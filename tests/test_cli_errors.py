@@ -1,0 +1,163 @@
+"""Bad input through the ``zsrl`` CLI: exit code 2 and one clear line on stderr; atomic writes."""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zsrl_bench.cli import main
+from zsrl_bench.data import exorl
+from zsrl_bench.data.exorl import episode_files, read_episode, write_episode
+
+
+def run_cli(capsys, *args: str) -> str:
+    """Run ``zsrl args``, expect exit code 2, return the single stderr line."""
+    capsys.readouterr()
+    assert main(list(args)) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert "Traceback" not in captured.err
+    return lines[0]
+
+
+def put_dataset(src: Path, root: Path, domain: str, name: str = "random") -> Path:
+    dst = root / "local" / domain / name
+    shutil.copytree(src / "buffer", dst / "buffer")
+    return dst
+
+
+def test_missing_dataset_folder(capsys, tmp_path):
+    line = run_cli(capsys, "relabel", "domain=walker", "dataset=nothing", f"data_root={tmp_path}")
+    assert line.startswith("zsrl relabel: error: ")
+    assert str(tmp_path / "local" / "walker" / "nothing" / "buffer") in line
+    assert "zsrl collect" in line and "official ExORL files" in line
+
+
+def test_empty_buffer_is_a_missing_dataset(capsys, tmp_path):
+    (tmp_path / "local" / "jaco" / "random" / "buffer").mkdir(parents=True)
+    line = run_cli(capsys, "relabel", "domain=jaco", f"data_root={tmp_path}")
+    assert "no dataset at" in line and "zsrl collect" in line
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "bad_deflate"])
+def test_corrupt_episode_file_is_named(capsys, tmp_path, collected, damage):
+    dataset = put_dataset(collected["walker"], tmp_path, "walker")
+    victim = episode_files(dataset)[1]
+    data = victim.read_bytes()
+    if damage == "garbage":
+        victim.write_bytes(b"this is not an npz file" * 50)
+    elif damage == "truncated":
+        victim.write_bytes(data[: len(data) // 2])
+    else:  # an invalid deflate block header at the start of the physics member's data
+        broken = bytearray(data)
+        with zipfile.ZipFile(victim) as archive:
+            offset = archive.getinfo("physics.npy").header_offset
+        name_len, extra_len = struct.unpack("<HH", data[offset + 26: offset + 30])
+        broken[offset + 30 + name_len + extra_len] = 0b111  # BFINAL 1, BTYPE 11 (reserved)
+        victim.write_bytes(bytes(broken))
+    line = run_cli(capsys, "relabel", "domain=walker", f"data_root={tmp_path}")
+    assert line.startswith("zsrl relabel: error: ")
+    assert str(victim) in line
+    assert "corrupt or truncated" in line
+
+
+def test_corrupt_file_named_when_loading(tmp_path, collected):
+    from zsrl_bench.data.dataset import load_raw
+    from zsrl_bench.envs import get_domain
+
+    dataset = put_dataset(collected["walker"], tmp_path, "walker")
+    victim = episode_files(dataset)[0]
+    victim.write_bytes(victim.read_bytes()[:1000])
+    with pytest.raises(exorl.DatasetError, match="corrupt or truncated") as err:
+        load_raw(dataset, get_domain("walker").spec)
+    assert str(victim) in str(err.value)
+
+
+def test_walker_data_under_quadruped_domain(capsys, tmp_path, collected):
+    dataset = put_dataset(collected["walker"], tmp_path, "quadruped")
+    # collect with a full dataset only loads it: the load checks the observation width.
+    line = run_cli(capsys, "collect", "domain=quadruped", "episodes=1", f"data_root={tmp_path}")
+    assert line.startswith("zsrl collect: error: ")
+    assert "observation width 24" in line and "(78)" in line and str(dataset) in line
+    line = run_cli(capsys, "relabel", "domain=quadruped", f"data_root={tmp_path}")
+    assert "physics width 18" in line and "(57)" in line
+
+
+def test_hand_written_narrow_observations(capsys, tmp_path, collected):
+    dataset = put_dataset(collected["walker"], tmp_path, "walker")
+    path = episode_files(dataset)[0]
+    episode = read_episode(path)
+    episode["observation"] = episode["observation"][:, :20]
+    write_episode(path, episode)
+    line = run_cli(capsys, "collect", "domain=walker", "episodes=2", f"data_root={tmp_path}")
+    assert "observation width 20" in line and "(24)" in line and str(path) in line
+
+
+def test_unknown_domain_task_policy(capsys, tmp_path):
+    line = run_cli(capsys, "collect", "domain=cheetah", f"data_root={tmp_path}")
+    assert line.startswith("zsrl collect: error: ")
+    assert "'cheetah'" in line and "walker" in line and "quadruped" in line and "jaco" in line
+    line = run_cli(capsys, "relabel", "domain=walker", "tasks=[stand,backflip]",
+                   f"data_root={tmp_path}")
+    assert "'backflip'" in line
+    assert all(task in line for task in ("stand", "walk", "run", "flip"))
+    line = run_cli(capsys, "relabel", "domain=jaco", "tasks=[reach_middle]",
+                   f"data_root={tmp_path}")
+    assert "reach_top_left" in line and "reach_bottom_right" in line
+    line = run_cli(capsys, "collect", "domain=walker", "policy=expert", f"data_root={tmp_path}")
+    assert "'expert'" in line and "random" in line
+    assert not (tmp_path / "local").exists()  # nothing was created for the failed commands
+
+
+def test_unknown_option_key(capsys):
+    line = run_cli(capsys, "collect", "episodez=3")
+    assert line.startswith("zsrl collect: error: ")
+    assert "episodez" in line and "episodes" in line and "domain" in line
+
+
+def test_bad_value_type(capsys):
+    line = run_cli(capsys, "collect", "episodes=many")
+    assert line.startswith("zsrl collect: error: ") and "many" in line
+
+
+def test_argument_not_key_value(capsys):
+    line = run_cli(capsys, "relabel", "walker")
+    assert line.startswith("zsrl relabel: error: ")
+    assert "'walker'" in line and "key=value" in line
+
+
+def test_unknown_command(capsys):
+    line = run_cli(capsys, "colect")
+    assert "'colect'" in line and "collect" in line and "relabel" in line
+
+
+def test_interrupted_write_leaves_no_partial_file(tmp_path, monkeypatch):
+    buffer = tmp_path / "buffer"
+    path = buffer / "20240101T000000_0_3.npz"
+    old = {k: np.full((4, 2), 1.0, np.float32) for k in exorl.KEYS}
+    write_episode(path, old)
+    old_bytes = path.read_bytes()
+    new = {k: np.full((4, 2), 2.0, np.float32) for k in exorl.KEYS}
+    real_savez = np.savez_compressed
+
+    def savez_then_fail(handle, **arrays):
+        real_savez(handle, **arrays)  # bytes hit the temp file ...
+        handle.write(b"partial")
+        raise KeyboardInterrupt  # ... then the process is interrupted
+
+    monkeypatch.setattr(np, "savez_compressed", savez_then_fail)
+    with pytest.raises(KeyboardInterrupt):
+        write_episode(path, new)
+    with pytest.raises(KeyboardInterrupt):
+        write_episode(buffer / "20240101T000001_1_3.npz", new)
+    monkeypatch.undo()
+    assert sorted(p.name for p in buffer.glob("*.npz")) == [path.name]
+    assert list(buffer.iterdir()) == [path]  # no temp file left behind either
+    assert path.read_bytes() == old_bytes
+    np.testing.assert_array_equal(read_episode(path)["physics"], old["physics"])

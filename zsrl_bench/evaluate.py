@@ -1,0 +1,79 @@
+"""Batched zero-shot evaluation: every task's episodes step together.
+
+At each env step one network call ``agent.act(obs [E, o], z [E, d])`` serves all E = tasks x
+episodes environments. Per-task score as the paper: IQM over episodes (trimmed mean, 25 %).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.stats import trim_mean
+
+from zsrl_bench.agent import Agent
+from zsrl_bench.envs import make_env
+
+
+def iqm(values: Sequence[float] | np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50 % (scipy's trim_mean with 0.25)."""
+    return float(trim_mean(np.asarray(values, dtype=np.float64), 0.25))
+
+
+def episode_seed(run_seed: int, step: int, task_index: int, episode: int) -> int:
+    """Env seed of one evaluation episode: fixed by (run seed, step, task, episode)."""
+    return int(np.random.SeedSequence([run_seed, step, task_index, episode]).generate_state(1)[0])
+
+
+@dataclass
+class TaskResult:
+    task: str
+    returns: list[float]
+
+    @property
+    def iqm(self) -> float:
+        return iqm(self.returns)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.returns))
+
+
+def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,
+             seed: int, step: int, device: torch.device | str = "cpu",
+             one_at_a_time: bool = False) -> list[TaskResult]:
+    """Roll out ``episodes`` episodes of each task with the policy pi(., z_task).
+
+    z_by_task: {task: z [d]}. ``one_at_a_time`` steps one env per network call (for benchmarks).
+    """
+    tasks = list(z_by_task)
+    envs, zs, owners = [], [], []
+    for t, task in enumerate(tasks):
+        for e in range(episodes):
+            envs.append(make_env(domain, task, episode_seed(seed, step, t, e)))
+            zs.append(z_by_task[task])
+            owners.append(t)
+    z = torch.stack(zs).to(device)  # [E, d]
+    groups = [[i] for i in range(len(envs))] if one_at_a_time else [list(range(len(envs)))]
+    returns = np.zeros(len(envs))
+    for group in groups:
+        _rollout(agent, [envs[i] for i in group], z[group], returns, group, device)
+    return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
+            for t, task in enumerate(tasks)]
+
+
+def _rollout(agent: Agent, envs: list, z: torch.Tensor, returns: np.ndarray, slots: list[int],
+             device: torch.device | str) -> None:
+    """Step ``envs`` together until all are done; add rewards into ``returns[slots]``."""
+    obs = np.stack([env.reset() for env in envs])
+    active = np.ones(len(envs), dtype=bool)
+    while active.any():
+        idx = np.flatnonzero(active)
+        actions = agent.act(torch.as_tensor(obs[idx], device=device), z[idx]).cpu().numpy()
+        for j, i in enumerate(idx):
+            next_obs, reward, done = envs[i].step(actions[j])
+            returns[slots[i]] += reward
+            obs[i] = next_obs
+            active[i] = not done

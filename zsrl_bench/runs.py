@@ -1,0 +1,115 @@
+"""Run records: the self-describing directory every training run leaves behind.
+
+Layout (schema in docs/run_records.md):
+    config.yaml      resolved training config and the algorithm's config
+    meta.json        status, git commit, package versions, device, dataset id and size, times
+    train.csv        step, losses and statistics per logging step
+    eval.csv         step, task, episode, return
+    final.json       last and best evaluation, labelled
+    diagnostics/     step_<N>.npz with M and Q samples per task (paper Figure 1)
+    checkpoints/     latest.pt (written atomically)
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import importlib.metadata
+import json
+import platform
+import subprocess
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from zsrl_bench.atomic import atomic_open, write_json, write_text
+
+PACKAGES = ("torch", "numpy", "mujoco", "dm-control", "hydra-core", "omegaconf", "submitit",
+            "pandas", "rliable", "matplotlib", "zsrl-bench")
+EVAL_COLUMNS = ("step", "task", "episode", "return")
+
+
+def now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def git_commit() -> str:
+    """The repo's HEAD commit (with '-dirty' if the tree has changes), or 'unknown'."""
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
+                             text=True, check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return f"{sha}-dirty" if dirty else sha
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+class RunRecord:
+    """Reads and writes one run directory. Every file is replaced atomically."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    config_path = property(lambda self: self.path / "config.yaml")
+    meta_path = property(lambda self: self.path / "meta.json")
+    train_path = property(lambda self: self.path / "train.csv")
+    eval_path = property(lambda self: self.path / "eval.csv")
+    final_path = property(lambda self: self.path / "final.json")
+    checkpoint_path = property(lambda self: self.path / "checkpoints" / "latest.pt")
+    diagnostics_dir = property(lambda self: self.path / "diagnostics")
+
+    def read_meta(self) -> dict[str, Any]:
+        return json.loads(self.meta_path.read_text()) if self.meta_path.is_file() else {}
+
+    def update_meta(self, **fields: Any) -> dict[str, Any]:
+        meta = self.read_meta()
+        meta.update(fields)
+        write_json(self.meta_path, meta)
+        return meta
+
+    def write_config(self, yaml_text: str) -> None:
+        write_text(self.config_path, yaml_text)
+
+    def read_rows(self, path: Path) -> list[dict[str, str]]:
+        if not path.is_file():
+            return []
+        with path.open(newline="") as handle:
+            return list(csv.DictReader(handle))
+
+    def append_rows(self, path: Path, rows: Sequence[dict[str, Any]]) -> None:
+        """Append rows, rewriting the file atomically (keeps the header consistent)."""
+        if not rows:
+            return
+        old = self.read_rows(path)
+        columns = list(dict.fromkeys([c for r in old[:1] for c in r] + [c for r in rows for c in r]))
+        self.write_rows(path, old + list(rows), columns)
+
+    def truncate_after(self, step: int) -> None:
+        """Drop train/eval rows logged after ``step`` (work lost when a run was interrupted)."""
+        for path in (self.train_path, self.eval_path):
+            rows = self.read_rows(path)
+            if rows:
+                kept = [r for r in rows if int(r["step"]) <= step]
+                self.write_rows(path, kept, list(rows[0]))
+        if self.diagnostics_dir.is_dir():
+            for file in self.diagnostics_dir.glob("step_*.npz"):
+                if int(file.stem.split("_")[1]) > step:
+                    file.unlink()
+
+    def write_rows(self, path: Path, rows: Iterable[dict[str, Any]], columns: list[str]) -> None:
+        with atomic_open(path, "w") as handle:
+            writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(rows)

@@ -1,0 +1,334 @@
+"""The offline trainer: one method, one dataset, one seed -> one run record.
+
+Reward-free training for ``steps`` updates; every ``eval_every`` updates, zero-shot evaluation on
+the domain's tasks (z from each task's fixed reward set) and M/Q diagnostics. Checkpoints are
+written atomically; rerunning the same command resumes from the latest one and, on CPU with the
+same seed, ends with exactly the numbers of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from zsrl_bench import registry
+from zsrl_bench.agent import Agent
+from zsrl_bench.atomic import atomic_open, write_json
+from zsrl_bench.config import ConfigError, to_dict
+from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint, load_raw
+from zsrl_bench.data.reward_set import REWARD_SET_SIZE, reward_sets
+from zsrl_bench.diagnostics import save_samples, value_samples
+from zsrl_bench.envs import check_tasks, get_domain
+from zsrl_bench.errors import UserError
+from zsrl_bench.evaluate import TaskResult, evaluate
+from zsrl_bench.paths import data_root, dataset_dir, results_root
+from zsrl_bench.runs import EVAL_COLUMNS, RunRecord, git_commit, now, package_versions
+
+
+@dataclass
+class TrainConfig:
+    algorithm: str = "fb"  # a registered algorithm (`zsrl algorithms`)
+    domain: str = "walker"  # walker | quadruped | jaco
+    dataset: str = "rnd"  # dataset name: rnd, aps, proto, diayn, random, ...
+    source: str = "exorl"  # exorl (official files) | local (`zsrl collect`)
+    seed: int = 0  # run seed: network init, batch sampling, evaluation episodes
+    steps: int = 1_000_000  # gradient updates
+    eval_every: int = 10_000  # updates between evaluations (and at the last step)
+    eval_episodes: int = 10  # episodes per task per evaluation
+    checkpoint_every: int | None = None  # updates between checkpoints; None: at every evaluation
+    log_every: int = 1000  # updates between train.csv rows (and the NaN check)
+    subsample: int | None = None  # e.g. 100000: the paper's uniform transition subsample
+    max_episodes: int | None = None  # keep only the first N sorted episodes
+    tasks: list[str] = field(default_factory=list)  # evaluation tasks; default: the domain's four
+    reward_set_size: int = REWARD_SET_SIZE  # labelled samples for z inference per task
+    preset: str | None = None  # named algorithm preset, e.g. demo (smaller nets); None: paper's
+    agent: dict[str, Any] = field(default_factory=dict)  # algorithm overrides: agent.lr=3e-4
+    device: str = "cpu"  # cpu | cuda | cuda:N
+    run_dir: str | None = None  # default: <results_root>/runs/<domain>/<dataset>/<regime>/...
+    data_root: str | None = None  # default: $ZSRL_DATA or <repo>/datasets
+    results_root: str | None = None  # default: $ZSRL_RESULTS or <repo>/results
+    progress: bool = True  # show a progress bar on stderr
+
+
+class RunFailed(RuntimeError):
+    """Training failed; the run record says so (status failed, step, error)."""
+
+
+def regime(cfg: TrainConfig) -> str:
+    """``full`` or the subsample size in thousands (``100k``)."""
+    if not cfg.subsample:
+        return "full"
+    return f"{cfg.subsample // 1000}k" if cfg.subsample % 1000 == 0 else f"sub{cfg.subsample}"
+
+
+def default_run_dir(cfg: TrainConfig) -> Path:
+    return (results_root(cfg.results_root) / "runs" / cfg.domain / f"{cfg.source}-{cfg.dataset}"
+            / regime(cfg) / cfg.algorithm / f"seed_{cfg.seed}")
+
+
+def algorithm_config(cfg: TrainConfig) -> Any:
+    """The algorithm's config dataclass with the preset, then ``agent.*`` overrides applied."""
+    spec = registry.get(cfg.algorithm)
+    presets: dict[str, dict[str, Any]] = getattr(spec.config_cls, "PRESETS", {})
+    if cfg.preset and cfg.preset not in presets:
+        raise UserError(f"unknown preset {cfg.preset!r} for {cfg.algorithm}; known: "
+                        f"{', '.join(presets) or 'none'}")
+    layers = [OmegaConf.structured(spec.config_cls)]
+    if cfg.preset:
+        layers.append(OmegaConf.create(presets[cfg.preset]))
+    layers.append(OmegaConf.create(dict(cfg.agent)))
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(*layers))
+    except Exception as err:  # omegaconf raises several types; all mean a bad override
+        raise ConfigError(f"agent override for {cfg.algorithm}: {str(err).splitlines()[0]}"
+                          ) from None
+
+
+def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
+    train = to_dict(cfg)
+    for key in ("progress",):  # presentation only: not part of the experiment
+        train.pop(key)
+    return OmegaConf.to_yaml({"train": train, "algorithm": to_dict(algo_cfg)})
+
+
+class Trainer:
+    """Holds a run's dataset, agent, RNG and record; ``run()`` trains to ``steps``."""
+
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.device = torch.device(cfg.device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise UserError(f"device={cfg.device} but CUDA is not available; use device=cpu")
+        self.spec = registry.get(cfg.algorithm)
+        self.domain = get_domain(cfg.domain)
+        self.tasks = check_tasks(cfg.domain, cfg.tasks or self.domain.spec.tasks)
+        self.algo_cfg = algorithm_config(cfg)
+        self.record = RunRecord(cfg.run_dir or default_run_dir(cfg))
+        self.dataset_path = dataset_dir(data_root(cfg.data_root), cfg.source, cfg.domain,
+                                        cfg.dataset)
+        self.yaml = config_yaml(cfg, self.algo_cfg)
+
+    def _check_same_config(self) -> None:
+        path = self.record.config_path
+        if path.is_file() and path.read_text() != self.yaml:
+            old = OmegaConf.to_container(OmegaConf.load(path))
+            new = OmegaConf.to_container(OmegaConf.create(self.yaml))
+            diff = [f"{s}.{k}" for s in new for k in new[s] if old.get(s, {}).get(k) != new[s][k]]
+            raise UserError(f"{self.record.path} holds a run with a different config "
+                            f"({', '.join(diff) or 'layout'}); choose another run_dir= or "
+                            f"delete that directory")
+
+    def setup(self) -> None:
+        cfg = self.cfg
+        raw = load_raw(self.dataset_path, self.domain.spec, cfg.max_episodes)
+        self.dataset = OfflineDataset(raw, self.device, cfg.subsample)
+        torch.manual_seed(cfg.seed)
+        self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
+                                                self.dataset.action_dim, self.device, cfg.seed)
+        stats = self.dataset.statistics()
+        self.agent.set_dataset_stats(stats["obs_mean"], stats["obs_std"], stats["action_mean"],
+                                     stats["action_std"])
+        self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain, self.tasks,
+                                       cfg.reward_set_size)
+        self.batch_size = int(getattr(self.algo_cfg, "batch_size", 512))
+
+    def _save_checkpoint(self, step: int) -> None:
+        state = {"step": step, "agent": self.agent.state_dict(),
+                 "generator": self.generator.get_state()}
+        with atomic_open(self.record.checkpoint_path, "wb") as handle:
+            torch.save(state, handle)
+
+    def _load_checkpoint(self) -> int:
+        path = self.record.checkpoint_path
+        if not path.is_file():
+            return 0
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        self.agent.load_state_dict(state["agent"])
+        self.generator.set_state(state["generator"].cpu() if self.device.type == "cpu"
+                                 else state["generator"])
+        return int(state["step"])
+
+    def infer_z(self) -> dict[str, torch.Tensor]:
+        return {task: self.agent.infer_z_from_rewards(obs, rewards)
+                for task, (obs, rewards) in self.reward_sets.items()}
+
+    def evaluate(self, step: int) -> list[TaskResult]:
+        z_by_task = self.infer_z()
+        results = evaluate(self.agent, self.cfg.domain, z_by_task, self.cfg.eval_episodes,
+                           self.cfg.seed, step, self.device)
+        rows = [{"step": step, "task": r.task, "episode": e, "return": value}
+                for r in results for e, value in enumerate(r.returns)]
+        self.record.append_rows(self.record.eval_path, rows)
+        save_samples(self.record.diagnostics_dir, step,
+                     value_samples(self.agent, self.dataset, z_by_task, self.cfg.seed, step))
+        return results
+
+    def run(self) -> dict[str, Any]:
+        cfg, record = self.cfg, self.record
+        self._check_same_config()
+        if record.read_meta().get("status") == "finished" and record.final_path.is_file():
+            print(f"{record.path}: already finished", file=sys.stderr)
+            return record.read_meta()
+        self.setup()
+        start = self._load_checkpoint()
+        record.truncate_after(start)
+        record.write_config(self.yaml)
+        record.update_meta(status="running", step=start, algorithm=cfg.algorithm,
+                           domain=cfg.domain, dataset=cfg.dataset, source=cfg.source,
+                           regime=regime(cfg), seed=cfg.seed, git_commit=git_commit(),
+                           packages=package_versions(), device=str(self.device),
+                           dataset_id=dataset_fingerprint(self.dataset.raw),
+                           dataset_path=str(self.dataset_path),
+                           dataset_size=self.dataset.describe(), preset=cfg.preset, error=None,
+                           started=record.read_meta().get("started", now()),
+                           resumed_at=start or None)
+        if cfg.preset:
+            overrides = self.spec.config_cls.PRESETS[cfg.preset]
+            print(f"preset={cfg.preset}: {cfg.algorithm} with {overrides} (not the paper's "
+                  "settings)", file=sys.stderr)
+        self._step = start
+        try:
+            step = self._train_loop(start)
+        except Exception as err:
+            error = f"{type(err).__name__}: {err}"
+            record.update_meta(status="failed", step=self._step, error=error, ended=now())
+            (record.path / "error.txt").write_text(traceback.format_exc())
+            raise RunFailed(f"run failed at step {self._step}: {error} (record: {record.path})"
+                            ) from err
+        write_json(record.final_path, summarize(record))
+        return record.update_meta(status="finished", step=step, ended=now())
+
+    def _train_loop(self, start: int) -> int:
+        cfg = self.cfg
+        checkpoint_every = cfg.checkpoint_every or cfg.eval_every
+        bar = tqdm(total=cfg.steps, initial=start, unit="upd", disable=not cfg.progress,
+                   file=sys.stderr, mininterval=1.0, dynamic_ncols=True)
+        self._step = start
+        pending: list[dict[str, Any]] = []
+        tick = time.perf_counter()
+        for step in range(start + 1, cfg.steps + 1):
+            self._step = step
+            metrics = self.agent.update(self.dataset.sample(self.batch_size, self.generator), step)
+            bar.update(1)
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                row = {"step": step, **{k: float(v) for k, v in metrics.items()}}
+                bad = [k for k, v in row.items() if not math.isfinite(v)]
+                if bad:
+                    raise FloatingPointError(f"non-finite {', '.join(bad)} at step {step}")
+                elapsed = time.perf_counter() - tick
+                row["updates_per_s"] = cfg.log_every / elapsed if elapsed > 0 else float("nan")
+                tick = time.perf_counter()
+                pending.append(row)
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                self.record.append_rows(self.record.train_path, pending)
+                pending = []
+                results = self.evaluate(step)
+                bar.set_postfix_str(" ".join(f"{r.task}={r.iqm:.0f}" for r in results))
+            if step % checkpoint_every == 0 or step == cfg.steps:
+                self.record.append_rows(self.record.train_path, pending)
+                pending = []
+                self._save_checkpoint(step)
+                self.record.update_meta(step=step)
+        bar.close()
+        return cfg.steps
+
+
+def summarize(record: RunRecord) -> dict[str, Any]:
+    """final.json: per-task IQM/mean at the last and at the best evaluation step.
+
+    "best" is the step with the highest domain score (mean over tasks of the per-task IQM), the
+    paper's protocol for one seed; selecting by online rollouts is optimistic, so "last" is
+    reported beside it.
+    """
+    rows = record.read_rows(record.eval_path)
+    by_step: dict[int, dict[str, list[float]]] = {}
+    for row in rows:
+        by_step.setdefault(int(row["step"]), {}).setdefault(row["task"], []).append(
+            float(row["return"]))
+
+    def entry(step: int) -> dict[str, Any]:
+        tasks = {t: {"iqm": TaskResult(t, v).iqm, "mean": TaskResult(t, v).mean,
+                     "episodes": len(v)} for t, v in by_step[step].items()}
+        return {"step": step, "domain_score": sum(t["iqm"] for t in tasks.values()) / len(tasks),
+                "tasks": tasks}
+
+    if not by_step:
+        return {"last": None, "best": None}
+    steps = sorted(by_step)
+    entries = {s: entry(s) for s in steps}
+    best = max(steps, key=lambda s: (entries[s]["domain_score"], -s))
+    return {"last": entries[steps[-1]], "best": entries[best],
+            "note": "best = evaluation step with the highest domain score (optimistic); "
+                    "last = final evaluation", "eval_columns": list(EVAL_COLUMNS)}
+
+
+def print_table(summary: dict[str, Any], title: str) -> None:
+    """A per-task table of a run's last and best evaluation."""
+    last, best = summary["last"], summary["best"]
+    if last is None:
+        print(f"{title}: no evaluation")
+        return
+    print(title)
+    print(f"  {'task':<20s} {'last IQM':>10s} {'last mean':>10s} {'best IQM':>10s}")
+    for task, values in last["tasks"].items():
+        print(f"  {task:<20s} {values['iqm']:10.1f} {values['mean']:10.1f} "
+              f"{best['tasks'][task]['iqm']:10.1f}")
+    print(f"  {'domain score':<20s} {last['domain_score']:10.1f} {'':>10s} "
+          f"{best['domain_score']:10.1f}")
+    print(f"  (last = step {last['step']}; best = step {best['step']}, selected by rollouts)")
+
+
+def run_train(cfg: TrainConfig) -> None:
+    trainer = Trainer(cfg)
+    meta = trainer.run()
+    summary = summarize(trainer.record)
+    print_table(summary, f"{cfg.algorithm} on {cfg.domain}/{cfg.dataset} ({regime(cfg)}), "
+                         f"seed {cfg.seed}, {meta.get('step')} updates -> {trainer.record.path}")
+
+
+@dataclass
+class EvalConfig:
+    run_dir: str = ""  # a run directory with checkpoints/latest.pt
+    eval_episodes: int | None = None  # default: the run's setting
+    tasks: list[str] = field(default_factory=list)  # default: the run's tasks
+    device: str | None = None  # default: the run's device
+    data_root: str | None = None  # default: the run's
+
+
+def run_eval(cfg: EvalConfig) -> None:
+    """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
+    record = RunRecord(cfg.run_dir)
+    if not cfg.run_dir or not record.checkpoint_path.is_file():
+        raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
+                        f"trained with `zsrl train`")
+    saved = OmegaConf.load(record.config_path)["train"]
+    train_cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
+    train_cfg.run_dir = str(record.path)
+    for key in ("eval_episodes", "device", "data_root"):
+        if getattr(cfg, key) is not None:
+            setattr(train_cfg, key, getattr(cfg, key))
+    if cfg.tasks:
+        train_cfg.tasks = cfg.tasks
+    trainer = Trainer(train_cfg)
+    trainer.setup()
+    step = trainer._load_checkpoint()
+    z_by_task = trainer.infer_z()
+    results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
+                       train_cfg.seed, step, trainer.device)
+    rows = [{"step": step, "task": r.task, "episode": e, "return": v}
+            for r in results for e, v in enumerate(r.returns)]
+    out = record.path / "reeval" / f"step_{step}.csv"
+    record.write_rows(out, rows, list(EVAL_COLUMNS))
+    print(f"re-evaluated {record.path} at step {step} -> {out}")
+    for r in results:
+        print(f"  {r.task:<20s} IQM {r.iqm:8.1f}  mean {r.mean:8.1f}  ({len(r.returns)} episodes)")
