@@ -43,6 +43,9 @@ class FBConfig:
     b_normalize: bool = True  # rescale B(s) to norm sqrt(d)
     actor_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # actor's phi(s), phi(s,z)
     actor_hidden_dim: int = 1024  # hidden width of the actor's trunk
+    # first preprocessor layer of F and actor as Linear-LayerNorm-Tanh (controllable_agent)
+    # instead of Linear-ReLU (zero-shot-rl)
+    preprocessor_layernorm_tanh: bool = False
     lr_f: float = 1e-4  # Adam learning rate of F
     lr_b: float = 1e-4  # Adam learning rate of B
     lr_actor: float = 1e-4  # Adam learning rate of the actor
@@ -87,12 +90,14 @@ class FBModel(nn.Module):
     def __init__(self, cfg: FBConfig, obs_dim: int, action_dim: int) -> None:
         super().__init__()
         self.z_dim = cfg.z_dim
+        ln_tanh = cfg.preprocessor_layernorm_tanh
         self.forward_net = ForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.f_hidden_dim,
-                                      cfg.f_preprocessor_dims, cfg.f_heads)
+                                      cfg.f_preprocessor_dims, cfg.f_heads,
+                                      layernorm_tanh_first=ln_tanh)
         self.backward_net = BackwardNet(obs_dim, cfg.z_dim, cfg.b_hidden_dim, cfg.b_hidden_layers,
                                         cfg.b_normalize)
         self.actor = ActorNet(obs_dim, action_dim, cfg.z_dim, cfg.actor_hidden_dim,
-                              cfg.actor_preprocessor_dims)
+                              cfg.actor_preprocessor_dims, layernorm_tanh_first=ln_tanh)
 
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
@@ -242,12 +247,17 @@ class FBAgent(Agent):
         return self.model.act(obs, z)
 
     @torch.no_grad()
-    def value_diagnostics(self, obs: torch.Tensor, action: torch.Tensor, future_obs: torch.Tensor,
+    def value_diagnostics(self, start_obs: torch.Tensor, start_action: torch.Tensor,
+                          future_obs: torch.Tensor, state_obs: torch.Tensor,
                           z: torch.Tensor) -> dict[str, torch.Tensor]:
-        """{"M": [n*m] min_k F_k(s0,a0,z)^T B(s+), "Q": [n] min_k F_k(s0,pi(s0,z),z)^T z}."""
-        z_rows = z.unsqueeze(0).expand(obs.shape[0], -1)  # n x d
-        return {"M": self.model.m_values(obs, action, future_obs, z_rows).reshape(-1),
-                "Q": self.model.q_values(obs, z_rows)}
+        """{"M": [n*m] min_k F_k(s0,a0,z)^T B(s+), "Q": [k] min_k F_k(s,pi(s,z),z)^T z}.
+
+        start_obs [n, o], start_action [n, a], future_obs [m, o], state_obs [k, o], z [d].
+        """
+        z_start = z.unsqueeze(0).expand(start_obs.shape[0], -1)  # n x d
+        z_state = z.unsqueeze(0).expand(state_obs.shape[0], -1)  # k x d
+        return {"M": self.model.m_values(start_obs, start_action, future_obs, z_start).reshape(-1),
+                "Q": self.model.q_values(state_obs, z_state)}
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -99,11 +99,14 @@ def rollout_return(policy: Callable[[torch.Tensor], torch.Tensor], task: str,
     return float(total.mean())
 
 
-def random_policy_return(task: str, seed: int = 0) -> float:
-    """Mean return of uniform random actions (the baseline a zero-shot policy must beat)."""
+def random_policy_return(task: str, seed: int = 0, n_repeats: int = 10) -> float:
+    """Mean return of uniform random actions over ``n_repeats`` rollouts (the baseline to beat)."""
     gen = torch.Generator().manual_seed(seed)
-    return rollout_return(lambda obs: torch.rand(obs.shape[0], ACTION_DIM, generator=gen) * 2 - 1,
-                          task)
+
+    def policy(obs: torch.Tensor) -> torch.Tensor:
+        return torch.rand(obs.shape[0], ACTION_DIM, generator=gen) * 2 - 1
+
+    return sum(rollout_return(policy, task) for _ in range(n_repeats)) / n_repeats
 
 
 def zero_shot_return(agent: Agent, data: dict[str, torch.Tensor], task: str,

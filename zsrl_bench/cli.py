@@ -10,6 +10,16 @@ from typing import Any
 from zsrl_bench import commands
 from zsrl_bench.config import parse
 from zsrl_bench.errors import UserError
+from zsrl_bench.grid_commands import (
+    GridConfig,
+    ReportConfig,
+    StatusConfig,
+    run_grid,
+    run_report,
+    run_status,
+)
+from zsrl_bench.launch import EXIT_LOCKED
+from zsrl_bench.lock import RunLocked
 from zsrl_bench.train import EvalConfig, RunFailed, TrainConfig, run_eval, run_train
 
 
@@ -40,6 +50,9 @@ COMMANDS: dict[str, Command] = {
                        "write per-task reward files from stored physics"),
     "train": Command(TrainConfig, run_train, "train one method offline and evaluate it zero-shot"),
     "eval": Command(EvalConfig, run_eval, "re-evaluate a run's latest checkpoint"),
+    "grid": Command(GridConfig, run_grid, "run a grid of cells (local workers or Slurm)"),
+    "status": Command(StatusConfig, run_status, "show a grid's cells: finished/running/failed"),
+    "report": Command(ReportConfig, run_report, "build a grid's tables and figures"),
     "algorithms": Command(_NoConfig, _list_algorithms, "list the registered algorithms"),
 }
 
@@ -76,6 +89,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         cmd.run(parse(cmd.config_cls, rest))  # type: ignore[arg-type]
+    except BrokenPipeError:  # e.g. `zsrl grid dry_run=true | head`
+        sys.stderr.close()
+        return 0
+    except RunLocked as err:
+        print(f"zsrl {name}: {err}", file=sys.stderr)
+        return EXIT_LOCKED
     except UserError as err:
         print(f"zsrl {name}: error: {err}", file=sys.stderr)
         return 2

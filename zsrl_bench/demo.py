@@ -1,8 +1,9 @@
-"""``make demo``: collect a small local walker dataset, train FB on it, evaluate zero-shot.
+"""``make demo``: the demo grid end to end on this machine, then its report.
 
-Uses the ``demo`` preset (smaller networks and batch than the paper) so that it finishes in a
-few minutes on a 2-core laptop; the output says so. Paper settings are the defaults of
-``zsrl train``.
+The demo grid (``configs/grid/demo.yaml``) collects a small random-policy walker dataset, trains
+FB with the ``demo`` preset (smaller networks and batch than the paper; the output says so) for
+two seeds through the local launcher, and builds the report (tables and figures) from the run
+records. Paper settings are the defaults of ``zsrl train`` and the paper grids.
 """
 
 from __future__ import annotations
@@ -10,28 +11,26 @@ from __future__ import annotations
 import sys
 import time
 
-from zsrl_bench.data.collect import collect
-from zsrl_bench.paths import data_root, results_root
-from zsrl_bench.train import TrainConfig, run_train
+from zsrl_bench.grid import load_grid
+from zsrl_bench.grid_commands import GridConfig, ReportConfig, run_grid, run_report
+from zsrl_bench.paths import results_root
 
-DEMO_EPISODES = 20
-DEMO_STEPS = 6000
+DEMO_REPS = 2000  # bootstrap replications: enough for a demo, 50,000 for real reports
 
 
 def main() -> int:
     began = time.perf_counter()
-    root = data_root()
-    print(f"[demo] collecting {DEMO_EPISODES} random walker episodes into {root}/local/walker/random",
-          file=sys.stderr)
-    collect("walker", "random", DEMO_EPISODES, root, seed=0)
-    cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
-                      steps=DEMO_STEPS, eval_every=DEMO_STEPS // 3, eval_episodes=5,
-                      log_every=250, preset="demo",
-                      run_dir=str(results_root() / "demo" / "fb_walker_random_seed0"))
-    print(f"[demo] training FB (preset=demo, {DEMO_STEPS} updates; the paper uses 1M updates "
-          "at batch 512 with larger networks)", file=sys.stderr)
-    run_train(cfg)
-    print(f"[demo] done in {time.perf_counter() - began:.0f} s")
+    spec = load_grid("demo")
+    print(f"[demo] grid demo: {spec.methods} on {spec.domains} x {spec.datasets}, seeds "
+          f"{spec.seeds}, {spec.train['steps']} updates each with preset={spec.train['preset']} "
+          "(smaller nets and batch than the paper's 1M updates at batch 512)", file=sys.stderr)
+    run_grid(GridConfig(grid="demo"))
+    run_report(ReportConfig(grid="demo", reps=DEMO_REPS))
+    table = results_root() / "reports" / "demo" / "table_full_best.md"
+    if table.is_file():
+        print(table.read_text())
+    print(f"[demo] done in {time.perf_counter() - began:.0f} s; report: "
+          f"{results_root() / 'reports' / 'demo'}")
     return 0
 
 

@@ -30,7 +30,7 @@ EVAL_COLUMNS = ("step", "task", "episode", "return")
 
 
 def now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 def git_commit() -> str:
@@ -93,7 +93,8 @@ class RunRecord:
         if not rows:
             return
         old = self.read_rows(path)
-        columns = list(dict.fromkeys([c for r in old[:1] for c in r] + [c for r in rows for c in r]))
+        names = [c for r in old[:1] for c in r] + [c for r in rows for c in r]
+        columns = list(dict.fromkeys(names))
         self.write_rows(path, old + list(rows), columns)
 
     def truncate_after(self, step: int) -> None:

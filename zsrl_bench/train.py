@@ -30,6 +30,7 @@ from zsrl_bench.diagnostics import save_samples, value_samples
 from zsrl_bench.envs import check_tasks, get_domain
 from zsrl_bench.errors import UserError
 from zsrl_bench.evaluate import TaskResult, evaluate
+from zsrl_bench.lock import RunLock
 from zsrl_bench.paths import data_root, dataset_dir, results_root
 from zsrl_bench.runs import EVAL_COLUMNS, RunRecord, git_commit, now, package_versions
 
@@ -174,6 +175,11 @@ class Trainer:
         return results
 
     def run(self) -> dict[str, Any]:
+        """Train (or resume) to ``steps`` holding the run's lock; returns meta.json's content."""
+        with RunLock(self.record.path):
+            return self._run()
+
+    def _run(self) -> dict[str, Any]:
         cfg, record = self.cfg, self.record
         self._check_same_config()
         if record.read_meta().get("status") == "finished" and record.final_path.is_file():

@@ -1,0 +1,19 @@
+# Table 1 of the BREEZE paper: six methods on the full ExORL datasets.
+# 6 methods x 3 domains x 4 datasets x 5 seeds = 360 runs of 1M updates each (GPU work).
+name: paper_full
+methods: [sf_lap, fb, vcfb, mcfb, hilp, breeze]
+domains: [walker, quadruped, jaco]
+datasets: [rnd, aps, proto, diayn]
+seeds: [0, 1, 2, 3, 4]
+source: exorl
+subsample: null
+train:
+  steps: 1000000
+  eval_every: 10000
+  eval_episodes: 10
+  device: cuda
+slurm:
+  time_min: 1440
+  gpus: 1
+  cpus: 8
+  mem_gb: 64

@@ -1,0 +1,167 @@
+"""Grids: method x domain x dataset x seed cells, each one ``zsrl train`` run.
+
+A grid is a YAML file in ``configs/grid/<name>.yaml`` (or any path) with the fields of
+:class:`GridSpec`. Every cell maps to one :class:`TrainConfig` and therefore to one run directory
+(the trainer's default under ``results_root``), so reruns find their records.
+"""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from zsrl_bench import registry
+from zsrl_bench.config import ConfigError
+from zsrl_bench.errors import UserError
+from zsrl_bench.train import TrainConfig, default_run_dir, regime
+
+GRID_DIR = Path(__file__).resolve().parents[1] / "configs" / "grid"
+
+
+@dataclass
+class CollectSpec:
+    """Local datasets a grid makes before training (``source: local`` grids)."""
+
+    episodes: int = 0  # episodes per (domain, dataset); 0: collect nothing
+    seed: int = 0  # collection seed
+
+
+@dataclass
+class SlurmSpec:
+    """submitit / Slurm settings of a grid (overridable: ``slurm.partition=gpu``)."""
+
+    partition: str | None = None  # Slurm partition
+    time_min: int = 24 * 60  # wall time per job in minutes; jobs requeue past it
+    gpus: int = 1  # GPUs per job
+    cpus: int = 8  # CPUs per task
+    mem_gb: int = 32  # memory per job
+    array_parallelism: int = 64  # max jobs of the array running at once
+    folder: str | None = None  # submitit logs; default <results_root>/slurm/<grid>
+    cluster: str | None = None  # submitit cluster: None (auto: slurm), "local" or "debug"
+    max_requeues: int = 10  # requeues on timeout or preemption
+
+
+@dataclass
+class GridSpec:
+    name: str = ""  # grid name (reports go to <results_root>/reports/<name>)
+    methods: list[str] = field(default_factory=list)  # registry names, e.g. [fb, breeze]
+    domains: list[str] = field(default_factory=list)  # walker, quadruped, jaco
+    datasets: list[str] = field(default_factory=list)  # rnd, aps, proto, diayn, random
+    seeds: list[int] = field(default_factory=list)
+    source: str = "exorl"  # exorl | local
+    subsample: int | None = None  # 100000 for the paper's 100k regime
+    train: dict[str, Any] = field(default_factory=dict)  # TrainConfig fields for every cell
+    method_train: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-method overrides
+    collect: CollectSpec = field(default_factory=CollectSpec)
+    slurm: SlurmSpec = field(default_factory=SlurmSpec)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a grid."""
+
+    method: str
+    domain: str
+    dataset: str
+    seed: int
+    config: TrainConfig
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config.run_dir) if self.config.run_dir else default_run_dir(self.config)
+
+    @property
+    def regime(self) -> str:
+        return regime(self.config)
+
+    def label(self) -> str:
+        return f"{self.method} {self.domain}/{self.dataset} {self.regime} seed {self.seed}"
+
+    def argv(self) -> list[str]:
+        """``zsrl train`` options reproducing this cell (defaults omitted)."""
+        default = TrainConfig()
+        out = []
+        for f in fields(TrainConfig):
+            value = getattr(self.config, f.name)
+            always = f.name in ("algorithm", "domain", "dataset", "source", "seed")
+            if always or value != getattr(default, f.name):
+                out.append(f"{f.name}={_format(value)}")
+        return out
+
+    def command(self) -> str:
+        return "zsrl train " + " ".join(shlex.quote(a) for a in self.argv())
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, list):
+        return "[" + ",".join(_format(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{_format(v)}" for k, v in value.items()) + "}"
+    return "null" if value is None else str(value)
+
+
+def grid_path(name: str) -> Path:
+    """``configs/grid/<name>.yaml``, or ``name`` itself when it is a path to a file."""
+    candidate = Path(name)
+    if candidate.suffix in (".yaml", ".yml") and candidate.is_file():
+        return candidate
+    path = GRID_DIR / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in GRID_DIR.glob("*.yaml"))
+        raise UserError(f"unknown grid {name!r} (no {path}); known: {', '.join(known)}")
+    return path
+
+
+def load_grid(name: str, overrides: list[str] | None = None) -> GridSpec:
+    """Read and validate a grid file; ``overrides`` are dotlist edits (``slurm.gpus=2``)."""
+    path = grid_path(name)
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(GridSpec), OmegaConf.load(path),
+                                 OmegaConf.from_dotlist(overrides or []))
+        spec: GridSpec = OmegaConf.to_object(merged)  # type: ignore[assignment]
+    except Exception as err:  # omegaconf raises several types, all meaning a malformed file
+        raise ConfigError(f"{path}: {str(err).splitlines()[0]}") from None
+    spec.name = spec.name or path.stem
+    for key in ("methods", "domains", "datasets", "seeds"):
+        if not getattr(spec, key):
+            raise ConfigError(f"{path}: field {key!r} is empty; list at least one")
+    return spec
+
+
+def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None = None
+          ) -> list[Cell]:
+    """Every cell of the grid, in method, domain, dataset, seed order."""
+    out = []
+    known = set(fields_of(TrainConfig))
+    for method in spec.methods:
+        base = {**spec.train, **spec.method_train.get(method, {})}
+        unknown = sorted(set(base) - known)
+        if unknown:
+            raise ConfigError(f"grid {spec.name}: unknown train option(s) {unknown}; known: "
+                              f"{', '.join(sorted(known))}")
+        for domain in spec.domains:
+            for dataset in spec.datasets:
+                for seed in spec.seeds:
+                    cfg = TrainConfig(**{**base, "algorithm": method, "domain": domain,
+                                         "dataset": dataset, "source": spec.source,
+                                         "seed": seed, "subsample": spec.subsample})
+                    cfg.results_root = results_root or cfg.results_root
+                    cfg.data_root = data_root or cfg.data_root
+                    out.append(Cell(method, domain, dataset, seed, cfg))
+    return out
+
+
+def fields_of(cls: type) -> list[str]:
+    return [f.name for f in fields(cls)]
+
+
+def unregistered(spec: GridSpec) -> list[str]:
+    """Methods of the grid that no plug-in registers (their cells are skipped)."""
+    known = set(registry.names())
+    return [m for m in spec.methods if m not in known]
