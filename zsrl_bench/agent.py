@@ -40,6 +40,11 @@ class Agent:
                           action_mean: torch.Tensor, action_std: torch.Tensor) -> None:
         """Dataset statistics before training ([o], [o], [a], [a]); the default ignores them."""
 
+    def attach_dataset(self, dataset: Any) -> None:
+        """Receives the training ``OfflineDataset`` before training, for methods that sample from
+        it beyond the batch (e.g. HILP's future-state goals via ``dataset.episode_end``);
+        the default ignores it."""
+
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
         """z for a task from labelled samples: next_obs [n, o], rewards [n] -> z [d]."""

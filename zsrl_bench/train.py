@@ -77,13 +77,21 @@ def default_run_dir(cfg: TrainConfig) -> Path:
 
 
 def algorithm_config(cfg: TrainConfig) -> Any:
-    """The algorithm's config dataclass with the preset, then ``agent.*`` overrides applied."""
+    """The algorithm's config: defaults, then per-run defaults, the preset, ``agent.*`` overrides.
+
+    Per-run defaults come from an optional classmethod on the config class,
+    ``for_run(domain, dataset, regime) -> dict`` (e.g. BREEZE's per-domain tables, HILP's
+    per-domain gamma), so every such choice is data that ``agent.<field>=`` can still override.
+    """
     spec = registry.get(cfg.algorithm)
     presets: dict[str, dict[str, Any]] = getattr(spec.config_cls, "PRESETS", {})
     if cfg.preset and cfg.preset not in presets:
         raise UserError(f"unknown preset {cfg.preset!r} for {cfg.algorithm}; known: "
                         f"{', '.join(presets) or 'none'}")
     layers = [OmegaConf.structured(spec.config_cls)]
+    for_run = getattr(spec.config_cls, "for_run", None)
+    if for_run is not None:
+        layers.append(OmegaConf.create(for_run(cfg.domain, cfg.dataset, regime(cfg))))
     if cfg.preset:
         layers.append(OmegaConf.create(presets[cfg.preset]))
     layers.append(OmegaConf.create(dict(cfg.agent)))
@@ -135,6 +143,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
                                                 self.dataset.action_dim, self.device, cfg.seed)
+        self.agent.attach_dataset(self.dataset)
         stats = self.dataset.statistics()
         self.agent.set_dataset_stats(stats["obs_mean"], stats["obs_std"], stats["action_mean"],
                                      stats["action_std"])
