@@ -129,11 +129,11 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
 
     todo = [c for c in cells if cell_state(c).state not in ("finished", "running")]
     folder = Path(spec.slurm.folder or results_root / "slurm" / spec.name)
-    executor = submitit.AutoExecutor(folder=folder, cluster=spec.slurm.cluster)
+    executor = submitit.AutoExecutor(folder=folder, cluster=spec.slurm.cluster,
+                                     slurm_max_num_timeout=spec.slurm.max_requeues)
     params = dict(name=f"zsrl-{spec.name}", timeout_min=spec.slurm.time_min,
                   gpus_per_node=spec.slurm.gpus, cpus_per_task=spec.slurm.cpus,
-                  mem_gb=spec.slurm.mem_gb, slurm_array_parallelism=spec.slurm.array_parallelism,
-                  slurm_max_num_timeout=spec.slurm.max_requeues)
+                  mem_gb=spec.slurm.mem_gb, slurm_array_parallelism=spec.slurm.array_parallelism)
     if spec.slurm.partition:
         params["slurm_partition"] = spec.slurm.partition
     executor.update_parameters(**params)

@@ -1,0 +1,179 @@
+"""Grids: dry-run counts, skip/resume, the per-run lock, status, and the submitit path."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+
+import pytest
+
+from zsrl_bench import cli
+from zsrl_bench.data.collect import collect
+from zsrl_bench.grid import cells, load_grid
+from zsrl_bench.launch import EXIT_LOCKED, cell_state, launch_local, launch_slurm
+from zsrl_bench.lock import RunLock, RunLocked, is_locked
+from zsrl_bench.runs import RunRecord
+
+GRID = """
+name: tiny
+methods: [fb, not_a_method]
+domains: [walker]
+datasets: [random]
+seeds: [0, 1]
+source: local
+train:
+  steps: 10
+  eval_every: 10
+  eval_episodes: 1
+  log_every: 5
+  preset: tiny
+  tasks: [stand]
+  reward_set_size: 200
+"""
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("data")
+    collect("walker", "random", 2, root, seed=0)
+    return root
+
+
+@pytest.fixture
+def grid_file(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.yaml"
+    path.write_text(GRID)
+    return path
+
+
+def fb_cells(grid_file: Path, results: Path, data_root: Path):
+    spec = load_grid(str(grid_file))
+    return [c for c in cells(spec, str(results), str(data_root)) if c.method == "fb"]
+
+
+@pytest.mark.parametrize("grid,count", [("paper_full", 360), ("paper_100k", 240)])
+def test_dry_run_prints_one_command_per_cell(grid: str, count: int,
+                                             capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["grid", f"grid={grid}", "dry_run=true"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == count
+    assert all(line.startswith("zsrl train algorithm=") for line in lines)
+    assert len(set(lines)) == count
+    if grid == "paper_100k":
+        assert all("subsample=100000" in line for line in lines)
+
+
+def test_cell_command_reproduces_config(grid_file: Path, tmp_path: Path, data_root: Path) -> None:
+    cell = fb_cells(grid_file, tmp_path, data_root)[1]
+    argv = cell.argv()
+    assert "seed=1" in argv and "preset=tiny" in argv and "tasks=[stand]" in argv
+    from zsrl_bench.config import parse
+    from zsrl_bench.train import TrainConfig
+
+    assert parse(TrainConfig, argv) == cell.config
+
+
+def fake_record(cell, status: str, error: str | None = None) -> None:
+    record = RunRecord(cell.run_dir)
+    record.update_meta(status=status, step=10 if status == "finished" else 5, error=error)
+    if status == "finished":
+        record.final_path.write_text(json.dumps({"last": None, "best": None}))
+
+
+def test_rerun_skips_finished_and_resumes_failed(grid_file: Path, tmp_path: Path,
+                                                 data_root: Path) -> None:
+    results = tmp_path / "results"
+    seed0, seed1 = fb_cells(grid_file, results, data_root)
+    fake_record(seed0, "finished")
+    fake_record(seed1, "failed", "RuntimeError: boom")
+    assert cell_state(seed1).state == "failed"
+    assert cell_state(seed1).error == "RuntimeError: boom"
+    counts = launch_local([seed0, seed1], workers=1, say=lambda _: None)
+    assert counts == {"finished": 1, "failed": 0, "skipped_finished": 1, "skipped_running": 0}
+    assert RunRecord(seed1.run_dir).read_meta()["status"] == "finished"
+    assert json.loads(seed0.run_dir.joinpath("final.json").read_text())["last"] is None  # untouched
+    again = launch_local([seed0, seed1], workers=1, say=lambda _: None)
+    assert again["skipped_finished"] == 2 and again["finished"] == 0
+
+
+def test_lock_blocks_a_second_trainer(grid_file: Path, tmp_path: Path, data_root: Path) -> None:
+    cell = fb_cells(grid_file, tmp_path, data_root)[0]
+    with RunLock(cell.run_dir):
+        assert is_locked(cell.run_dir)
+        assert cell_state(cell).state == "running"
+        with pytest.raises(RunLocked):
+            RunLock(cell.run_dir).acquire()
+        assert cli.main(["train", *cell.argv(), "progress=false"]) == EXIT_LOCKED
+        counts = launch_local([cell], workers=1, say=lambda _: None)
+        assert counts["skipped_running"] == 1 and counts["finished"] == 0
+    assert not is_locked(cell.run_dir)
+
+
+def test_two_concurrent_launches_train_each_cell_once(grid_file: Path, tmp_path: Path,
+                                                      data_root: Path) -> None:
+    grid_cells = fb_cells(grid_file, tmp_path, data_root)
+    results: list[dict[str, int]] = []
+    threads = [threading.Thread(target=lambda: results.append(
+        launch_local(grid_cells, workers=2, say=lambda _: None))) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert sum(r["finished"] for r in results) == 2  # each cell trained by exactly one launch
+    assert all(r["failed"] == 0 for r in results)
+    for cell in grid_cells:
+        record = RunRecord(cell.run_dir)
+        assert record.read_meta()["status"] == "finished"
+        steps = [r["step"] for r in record.read_rows(record.train_path)]
+        assert steps == ["5", "10"]  # written once, not interleaved by two trainers
+
+
+def test_status_lists_states(grid_file: Path, tmp_path: Path, data_root: Path,
+                             capsys: pytest.CaptureFixture) -> None:
+    results = tmp_path / "results"
+    seed0, seed1 = fb_cells(grid_file, results, data_root)
+    fake_record(seed1, "failed", "RuntimeError: boom")
+    assert cli.main(["status", f"grid={grid_file}", f"results_root={results}"]) == 0
+    out = capsys.readouterr().out
+    assert "pending" in out and "failed" in out and "RuntimeError: boom" in out
+    assert "unregistered" in out  # not_a_method is reported, not crashed on
+    assert "total: 1 failed, 1 pending, 2 unregistered" in out
+
+
+def test_submitit_debug_executor_runs_cells(grid_file: Path, tmp_path: Path,
+                                            data_root: Path) -> None:
+    results = tmp_path / "results"
+    spec = load_grid(str(grid_file), ["slurm.cluster=debug"])
+    grid_cells = [c for c in cells(spec, str(results), str(data_root)) if c.method == "fb"][:1]
+    jobs = launch_slurm(spec, grid_cells, results, say=lambda _: None)
+    assert len(jobs) == 1
+    assert jobs[0].result() == 0
+    assert RunRecord(grid_cells[0].run_dir).read_meta()["status"] == "finished"
+    # a requeue after preemption resubmits the same cell, which then resumes/finishes at once
+    resubmission = jobs[0].submission().function.checkpoint()
+    assert resubmission.function.argv == grid_cells[0].argv()
+
+
+def test_slurm_submission_script_carries_grid_resources(grid_file: Path, tmp_path: Path,
+                                                        data_root: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    # A fake Slurm: `srun` exists, `sbatch` keeps the script and answers like Slurm does.
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "srun").write_text("#!/bin/sh\nexit 0\n")
+    (bin_dir / "sbatch").write_text(
+        f"#!/bin/sh\ncp \"$1\" {tmp_path}/submitted.sh\necho 'Submitted batch job 4242'\n")
+    for name in ("srun", "sbatch"):
+        (bin_dir / name).chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}:{__import__('os').environ['PATH']}")
+    results = tmp_path / "results"
+    spec = load_grid(str(grid_file), ["slurm.partition=gpu", "slurm.gpus=2", "slurm.time_min=90",
+                                      "slurm.array_parallelism=1"])
+    grid_cells = [c for c in cells(spec, str(results), str(data_root)) if c.method == "fb"]
+    jobs = launch_slurm(spec, grid_cells, results, say=lambda _: None)
+    assert [j.job_id for j in jobs] == ["4242_0", "4242_1"]
+    script = (tmp_path / "submitted.sh").read_text()
+    for line in ("#SBATCH --partition=gpu", "#SBATCH --gpus-per-node=2", "#SBATCH --time=90",
+                 "#SBATCH --array=0-1%1", "#SBATCH --cpus-per-task=8"):
+        assert line in script, line
