@@ -164,8 +164,7 @@ class Trainer:
             return 0
         state = torch.load(path, map_location=self.device, weights_only=False)
         self.agent.load_state_dict(state["agent"])
-        self.generator.set_state(state["generator"].cpu() if self.device.type == "cpu"
-                                 else state["generator"])
+        self.generator.set_state(state["generator"].cpu())  # generator states live on the CPU
         return int(state["step"])
 
     def infer_z(self) -> dict[str, torch.Tensor]:

@@ -1,0 +1,57 @@
+"""The registry, `zsrl algorithms`, and the README's add-a-method example (run for real)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from zsrl_bench import cli, registry
+from zsrl_bench.data.collect import collect
+from zsrl_bench.errors import UserError
+from zsrl_bench.train import TrainConfig, Trainer
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_algorithms_command_lists_fb(capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["algorithms"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^fb\s+Forward-backward", out, re.M)
+
+
+def test_unknown_algorithm_lists_known() -> None:
+    with pytest.raises(UserError, match=r"unknown algorithm 'nope'; known: .*fb"):
+        registry.get("nope")
+
+
+def test_registering_a_name_twice_is_refused() -> None:
+    spec = registry.get("fb")
+
+    class Other(spec.agent_cls):  # type: ignore[misc, valid-type]
+        pass
+
+    with pytest.raises(ValueError, match="registered twice"):
+        registry.register("fb", spec.config_cls)(Other)
+
+
+def test_readme_example_method_trains_through_the_harness(tmp_path: Path) -> None:
+    block = re.search(r"```python\n(# algorithms/uniform.py\n.*?)```", README.read_text(), re.S)
+    assert block, "README lost its add-a-method example"
+    namespace: dict = {}
+    exec(compile(block.group(1), "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    try:
+        assert "uniform" in registry.names()
+        root = tmp_path / "data"
+        collect("walker", "random", 1, root, seed=0)
+        cfg = TrainConfig(algorithm="uniform", domain="walker", dataset="random", source="local",
+                          steps=4, eval_every=4, eval_episodes=2, log_every=2, tasks=["stand"],
+                          reward_set_size=100, progress=False, run_dir=str(tmp_path / "run"),
+                          data_root=str(root))
+        meta = Trainer(cfg).run()
+        assert meta["status"] == "finished"
+        returns = (tmp_path / "run" / "eval.csv").read_text().splitlines()
+        assert len(returns) == 1 + 2  # header + two episodes of stand
+    finally:
+        registry._REGISTRY.pop("uniform", None)
