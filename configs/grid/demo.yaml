@@ -10,8 +10,8 @@ collect:
   episodes: 20
   seed: 0
 train:
-  steps: 4000
-  eval_every: 1000
+  steps: 8000
+  eval_every: 2000
   eval_episodes: 5
   log_every: 250
   preset: demo
