@@ -43,10 +43,13 @@ class TaskResult:
 
 def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,
              seed: int, step: int, device: torch.device | str = "cpu",
-             one_at_a_time: bool = False) -> list[TaskResult]:
+             one_at_a_time: bool = False,
+             goal_by_task: dict[str, torch.Tensor] | None = None) -> list[TaskResult]:
     """Roll out ``episodes`` episodes of each task with the policy pi(., z_task).
 
     z_by_task: {task: z [d]}. ``one_at_a_time`` steps one env per network call (for benchmarks).
+    goal_by_task: {task: goal observation [o]} of a goal domain; an agent with
+    ``infer_z_from_goal_at(obs, goal)`` (SF family: phi(g) - phi(s)) then gets z at every step.
     """
     tasks = list(z_by_task)
     envs, zs, owners = [], [], []
@@ -56,22 +59,31 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
             zs.append(z_by_task[task])
             owners.append(t)
     z = torch.stack(zs).to(device)  # [E, d]
+    goals = None
+    if goal_by_task and hasattr(agent, "infer_z_from_goal_at"):
+        goals = torch.stack([goal_by_task[tasks[t]] for t in owners]).to(device)  # [E, o]
     groups = [[i] for i in range(len(envs))] if one_at_a_time else [list(range(len(envs)))]
     returns = np.zeros(len(envs))
     for group in groups:
-        _rollout(agent, [envs[i] for i in group], z[group], returns, group, device)
+        _rollout(agent, [envs[i] for i in group], z[group], returns, group, device,
+                 None if goals is None else goals[group])
     return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
             for t, task in enumerate(tasks)]
 
 
 def _rollout(agent: Agent, envs: list, z: torch.Tensor, returns: np.ndarray, slots: list[int],
-             device: torch.device | str) -> None:
-    """Step ``envs`` together until all are done; add rewards into ``returns[slots]``."""
+             device: torch.device | str, goals: torch.Tensor | None = None) -> None:
+    """Step ``envs`` together until all are done; add rewards into ``returns[slots]``.
+
+    With ``goals`` [E, o], z is recomputed at each step by ``agent.infer_z_from_goal_at``.
+    """
     obs = np.stack([env.reset() for env in envs])
     active = np.ones(len(envs), dtype=bool)
     while active.any():
         idx = np.flatnonzero(active)
-        actions = agent.act(torch.as_tensor(obs[idx], device=device), z[idx]).cpu().numpy()
+        obs_now = torch.as_tensor(obs[idx], device=device)
+        z_now = z[idx] if goals is None else agent.infer_z_from_goal_at(obs_now, goals[idx])
+        actions = agent.act(obs_now, z_now).cpu().numpy()
         for j, i in enumerate(idx):
             next_obs, reward, done = envs[i].step(actions[j])
             returns[slots[i]] += reward

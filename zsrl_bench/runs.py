@@ -24,8 +24,9 @@ from typing import Any
 
 from zsrl_bench.atomic import atomic_open, write_json, write_text
 
-PACKAGES = ("torch", "numpy", "mujoco", "dm-control", "hydra-core", "omegaconf", "submitit",
-            "pandas", "rliable", "matplotlib", "zsrl-bench")
+PACKAGES = ("torch", "numpy", "mujoco", "dm-control", "gymnasium-robotics", "gymnasium", "minari",
+            "h5py", "hydra-core", "omegaconf", "submitit", "pandas", "rliable", "matplotlib",
+            "zsrl-bench")
 EVAL_COLUMNS = ("step", "task", "episode", "return")
 
 

@@ -24,23 +24,25 @@ from zsrl_bench import registry
 from zsrl_bench.agent import Agent
 from zsrl_bench.atomic import atomic_open, write_json
 from zsrl_bench.config import ConfigError, to_dict
-from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint, load_raw
+from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
 from zsrl_bench.data.reward_set import REWARD_SET_SIZE, reward_sets
+from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.diagnostics import save_samples, value_samples
 from zsrl_bench.envs import check_tasks, get_domain
 from zsrl_bench.errors import UserError
 from zsrl_bench.evaluate import TaskResult, evaluate
 from zsrl_bench.lock import RunLock
-from zsrl_bench.paths import data_root, dataset_dir, results_root
+from zsrl_bench.paths import data_root, results_root
 from zsrl_bench.runs import EVAL_COLUMNS, RunRecord, git_commit, now, package_versions
 
 
 @dataclass
 class TrainConfig:
     algorithm: str = "fb"  # a registered algorithm (`zsrl algorithms`)
-    domain: str = "walker"  # walker | quadruped | jaco
+    domain: str = "walker"  # walker | quadruped | jaco | kitchen
     dataset: str = "rnd"  # dataset name: rnd, aps, proto, diayn, random, ...
-    source: str = "exorl"  # exorl (official files) | local (`zsrl collect`)
+    # exorl (official files) | local (`zsrl collect`) | minari, d4rl (Kitchen HDF5 files)
+    source: str = "exorl"
     seed: int = 0  # run seed: network init, batch sampling, evaluation episodes
     steps: int = 1_000_000  # gradient updates
     eval_every: int = 10_000  # updates between evaluations (and at the last step)
@@ -119,11 +121,11 @@ class Trainer:
             raise UserError(f"device={cfg.device} but CUDA is not available; use device=cpu")
         self.spec = registry.get(cfg.algorithm)
         self.domain = get_domain(cfg.domain)
-        self.tasks = check_tasks(cfg.domain, cfg.tasks or self.domain.spec.tasks)
+        self.tasks = check_tasks(cfg.domain, cfg.tasks or self.domain.tasks_for(cfg.dataset))
         self.algo_cfg = algorithm_config(cfg)
         self.record = RunRecord(cfg.run_dir or default_run_dir(cfg))
-        self.dataset_path = dataset_dir(data_root(cfg.data_root), cfg.source, cfg.domain,
-                                        cfg.dataset)
+        self.dataset_path = dataset_location(cfg.source, cfg.domain, cfg.dataset,
+                                             data_root(cfg.data_root))
         self.yaml = config_yaml(cfg, self.algo_cfg)
 
     def _check_same_config(self) -> None:
@@ -138,7 +140,8 @@ class Trainer:
 
     def setup(self) -> None:
         cfg = self.cfg
-        raw = load_raw(self.dataset_path, self.domain.spec, cfg.max_episodes)
+        raw = load_dataset_raw(cfg.source, cfg.domain, cfg.dataset, data_root(cfg.data_root),
+                               self.domain.spec, cfg.max_episodes)
         self.dataset = OfflineDataset(raw, self.device, cfg.subsample)
         torch.manual_seed(cfg.seed)
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
@@ -148,8 +151,16 @@ class Trainer:
         self.agent.set_dataset_stats(stats["obs_mean"], stats["obs_std"], stats["action_mean"],
                                      stats["action_std"])
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
-        self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain, self.tasks,
-                                       cfg.reward_set_size)
+        # Goal domains infer z from each task's goal observation (robot part: dataset row 0).
+        self.goals: dict[str, torch.Tensor] = {}
+        self.reward_sets = {}
+        if self.domain.spec.goal_conditioned:
+            reference = raw.observations[0]
+            self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
+                                                device=self.device) for task in self.tasks}
+        else:
+            self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain,
+                                           self.tasks, cfg.reward_set_size)
         self.batch_size = int(getattr(self.algo_cfg, "batch_size", 512))
 
     def _save_checkpoint(self, step: int) -> None:
@@ -168,13 +179,15 @@ class Trainer:
         return int(state["step"])
 
     def infer_z(self) -> dict[str, torch.Tensor]:
+        if self.goals:
+            return {task: self.agent.infer_z_from_goal(goal) for task, goal in self.goals.items()}
         return {task: self.agent.infer_z_from_rewards(obs, rewards)
                 for task, (obs, rewards) in self.reward_sets.items()}
 
     def evaluate(self, step: int) -> list[TaskResult]:
         z_by_task = self.infer_z()
         results = evaluate(self.agent, self.cfg.domain, z_by_task, self.cfg.eval_episodes,
-                           self.cfg.seed, step, self.device)
+                           self.cfg.seed, step, self.device, goal_by_task=self.goals or None)
         rows = [{"step": step, "task": r.task, "episode": e, "return": value}
                 for r in results for e, value in enumerate(r.returns)]
         self.record.append_rows(self.record.eval_path, rows)
@@ -219,7 +232,7 @@ class Trainer:
             (record.path / "error.txt").write_text(traceback.format_exc())
             raise RunFailed(f"run failed at step {self._step}: {error} (record: {record.path})"
                             ) from err
-        write_json(record.final_path, summarize(record))
+        write_json(record.final_path, summarize(record, self.domain.spec.score_scale))
         return record.update_meta(status="finished", step=step, ended=now())
 
     def _train_loop(self, start: int) -> int:
@@ -257,12 +270,13 @@ class Trainer:
         return cfg.steps
 
 
-def summarize(record: RunRecord) -> dict[str, Any]:
+def summarize(record: RunRecord, score_scale: float = 1.0) -> dict[str, Any]:
     """final.json: per-task IQM/mean at the last and at the best evaluation step.
 
     "best" is the step with the highest domain score (mean over tasks of the per-task IQM), the
     paper's protocol for one seed; selecting by online rollouts is optimistic, so "last" is
-    reported beside it.
+    reported beside it. A domain with a ``score_scale`` other than 1 (Kitchen: 25) also gets
+    ``normalized_score`` = score_scale x domain_score.
     """
     rows = record.read_rows(record.eval_path)
     by_step: dict[int, dict[str, list[float]]] = {}
@@ -273,8 +287,11 @@ def summarize(record: RunRecord) -> dict[str, Any]:
     def entry(step: int) -> dict[str, Any]:
         tasks = {t: {"iqm": TaskResult(t, v).iqm, "mean": TaskResult(t, v).mean,
                      "episodes": len(v)} for t, v in by_step[step].items()}
-        return {"step": step, "domain_score": sum(t["iqm"] for t in tasks.values()) / len(tasks),
-                "tasks": tasks}
+        score = sum(t["iqm"] for t in tasks.values()) / len(tasks)
+        out = {"step": step, "domain_score": score, "tasks": tasks}
+        if score_scale != 1.0:
+            out["normalized_score"] = score_scale * score
+        return out
 
     if not by_step:
         return {"last": None, "best": None}
@@ -338,7 +355,7 @@ def run_eval(cfg: EvalConfig) -> None:
     step = trainer._load_checkpoint()
     z_by_task = trainer.infer_z()
     results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
-                       train_cfg.seed, step, trainer.device)
+                       train_cfg.seed, step, trainer.device, goal_by_task=trainer.goals or None)
     rows = [{"step": step, "task": r.task, "episode": e, "return": v}
             for r in results for e, v in enumerate(r.returns)]
     out = record.path / "reeval" / f"step_{step}.csv"

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from zsrl_bench.envs import jaco, quadruped, walker
+from zsrl_bench.envs import jaco, kitchen, quadruped, walker
 from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardFn
 from zsrl_bench.errors import UserError
 
@@ -20,6 +20,9 @@ class Domain:
     ``task_rewards(physics)`` gives every task's reward from one physics state; it is
     ``rewards_from_inputs(reward_inputs(physics))``, split so that relabeling can read the few
     inputs [k] of many states and evaluate the rewards once, vectorised over [n, k].
+    Goal-conditioned domains (``spec.goal_conditioned``) also give ``goal_observation(task,
+    reference_obs [o]) -> [o]``; ``default_tasks(dataset)`` picks a dataset's evaluation tasks
+    (None: all of ``spec.tasks``).
     """
 
     spec: DomainSpec
@@ -28,17 +31,25 @@ class Domain:
     task_rewards: RewardFn
     reward_inputs: Callable[[Any], np.ndarray]
     rewards_from_inputs: Callable[[np.ndarray], dict[str, Any]]
+    goal_observation: Callable[[str, np.ndarray], np.ndarray] | None = None
+    default_tasks: Callable[[str], tuple[str, ...]] | None = None
+
+    def tasks_for(self, dataset: str) -> tuple[str, ...]:
+        """The tasks a run on ``dataset`` evaluates when none are given."""
+        return self.default_tasks(dataset) if self.default_tasks else self.spec.tasks
 
 
 def _domain(module: Any) -> Domain:
     return Domain(module.SPEC, module.make_env, module.make_physics, module.task_rewards,
-                  module.reward_inputs, module.rewards_from_inputs)
+                  module.reward_inputs, module.rewards_from_inputs,
+                  getattr(module, "goal_observation", None), getattr(module, "default_tasks", None))
 
 
 DOMAINS: dict[str, Domain] = {
     "walker": _domain(walker),
     "quadruped": _domain(quadruped),
     "jaco": _domain(jaco),
+    "kitchen": _domain(kitchen),
 }
 
 

@@ -24,6 +24,9 @@ class DomainSpec:
         tasks: the domain's evaluation tasks, in the paper's order.
         obs_dim, action_dim, physics_dim: widths of observation, action and ``physics.get_state()``.
         episode_length: number of agent steps T of one episode.
+        goal_conditioned: tasks are goals: z comes from a goal observation
+            (``Domain.goal_observation``), not from a reward set (Kitchen).
+        score_scale: normalized score = score_scale x return (Kitchen: 25; else 1).
     """
 
     name: str
@@ -32,6 +35,8 @@ class DomainSpec:
     action_dim: int
     physics_dim: int
     episode_length: int
+    goal_conditioned: bool = False
+    score_scale: float = 1.0
 
 
 def flatten_observation(observation: dict[str, np.ndarray], keys: Sequence[str] | None = None
