@@ -27,6 +27,8 @@ class DomainSpec:
         goal_conditioned: tasks are goals: z comes from a goal observation
             (``Domain.goal_observation``), not from a reward set (Kitchen).
         score_scale: normalized score = score_scale x return (Kitchen: 25; else 1).
+        max_return: the largest possible episode return, for normalised aggregates; None means
+            ``episode_length`` (rewards in [0, 1] per step, the DMC tasks).
     """
 
     name: str
@@ -37,6 +39,12 @@ class DomainSpec:
     episode_length: int
     goal_conditioned: bool = False
     score_scale: float = 1.0
+    max_return: float | None = None
+
+    @property
+    def best_return(self) -> float:
+        """The largest possible return (``max_return``, else one reward per step)."""
+        return float(self.episode_length if self.max_return is None else self.max_return)
 
 
 def flatten_observation(observation: dict[str, np.ndarray], keys: Sequence[str] | None = None

@@ -38,7 +38,8 @@ TASK_SETS: dict[str, tuple[str, ...]] = {
     "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
 }
 SPEC = DomainSpec("kitchen", tuple(TASK_SETS), obs_dim=30, action_dim=9, physics_dim=59,
-                  episode_length=280, goal_conditioned=True, score_scale=25.0)
+                  episode_length=280, goal_conditioned=True, score_scale=25.0,
+                  max_return=4.0)
 
 ROBOT_DIM = 9  # robot joint positions: observation dims 0-8
 NQ, NV = 30, 29  # qpos (robot 9 + objects 21, the kettle a free joint) and qvel widths

@@ -1,0 +1,326 @@
+"""Scores from the returns table: per-task IQM, the paper's protocols, rliable aggregates.
+
+    task_scores      per (run, step, task): IQM over the episodes (trim_mean 0.25)
+    domain_scores    per (run, step): mean over the domain's tasks of the per-task IQM
+    protocol_steps   per cell (method, domain, dataset, regime): the step of "best" / "last"
+    cell_results     per cell, task (+ "whole_performance") and protocol: mean ± std over seeds
+    learning_curves  per cell and step: seed mean ± std of the domain score
+    score_matrices   {method: [runs, tasks]} normalised scores at a protocol's steps (rliable)
+    aggregate_iqm, probability_of_improvement, performance_profiles: rliable with bootstrap CIs
+
+Protocols (REFERENCE §4): "best" takes, per cell, the evaluation step whose domain score averaged
+over the cell's seeds is highest (ties: the earliest) - selected by rollouts, so optimistic;
+"last" takes the cell's last evaluation. Both only consider steps every run of the cell has
+evaluated, so a cell's mean ± std is always over the same seeds at one step (while runs are
+still going, "last" is the last step they all reached). std is over seeds with ddof=1 (NaN for
+a single seed).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+import zlib
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from rliable import library as rly
+from rliable import metrics
+
+CELL = ["method", "domain", "dataset", "regime"]
+WHOLE = "whole_performance"  # the paper's row name for the domain score
+PROTOCOLS = ("best", "last")
+PROTOCOL_TITLES = {"best": "best evaluation during training (selected by rollouts: optimistic)",
+                   "last": "last evaluation"}
+TRIM = 0.25  # IQM: scipy.stats.trim_mean(x, 0.25)
+CURVE_REPS = 2000  # bootstrap reps for profiles and probability of improvement (rliable's own)
+
+
+def task_scores(returns: pd.DataFrame) -> pd.DataFrame:
+    """Per (run, step, task) IQM over episodes.
+
+    returns: the store's returns table [rows]. Result columns: run, method, domain, dataset,
+    regime, seed, step, task, iqm, episodes. Vectorised: one sort, then per-group trimmed sums;
+    equal to scipy's trim_mean(x, 0.25) of each group (cut int(0.25 n) values at each end).
+    """
+    keys = ["run", "method", "domain", "dataset", "regime", "seed", "step", "task"]
+    if returns.empty:
+        return pd.DataFrame({**{k: returns[k] for k in keys},
+                             "iqm": pd.Series(dtype=float), "episodes": pd.Series(dtype=int)})
+    group = returns.groupby(["run", "step", "task"], observed=True, sort=True).ngroup().to_numpy()
+    values = returns["return"].to_numpy(dtype=np.float64)
+    order = np.lexsort((values, group))  # by group, then by value
+    group_sorted, values_sorted = group[order], values[order]
+    n_groups = int(group.max()) + 1
+    sizes = np.bincount(group_sorted, minlength=n_groups)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    rank = np.arange(len(order)) - starts[group_sorted]
+    cut = (TRIM * sizes).astype(np.int64)
+    keep = (rank >= cut[group_sorted]) & (rank < (sizes - cut)[group_sorted])
+    sums = np.bincount(group_sorted[keep], weights=values_sorted[keep], minlength=n_groups)
+    kept = np.bincount(group_sorted[keep], minlength=n_groups)
+    out = returns.iloc[order[starts]][keys].reset_index(drop=True)
+    out["iqm"] = sums / kept
+    out["episodes"] = sizes
+    return out
+
+
+def domain_scores(tasks: pd.DataFrame) -> pd.DataFrame:
+    """Per (run, step): the mean over tasks of the per-task IQM (column ``score``)."""
+    keys = ["run", *CELL, "seed", "step"]
+    return (tasks.groupby(keys, observed=True, sort=True)
+            .agg(score=("iqm", "mean"), tasks=("task", "nunique")).reset_index())
+
+
+def protocol_steps(domains: pd.DataFrame, protocol: str) -> pd.DataFrame:
+    """Per cell: the chosen ``step`` and ``seed_mean`` (the seed-averaged domain score there).
+
+    Only steps that every run of the cell evaluated are candidates (see module doc).
+    """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"protocol must be one of {PROTOCOLS}, not {protocol!r}")
+    n_runs = domains.groupby(CELL, observed=True)["run"].nunique().rename("n_runs")
+    per_step = (domains.groupby([*CELL, "step"], observed=True)
+                .agg(seed_mean=("score", "mean"), n=("run", "nunique")).reset_index()
+                .merge(n_runs.reset_index(), on=CELL))
+    common = per_step[per_step["n"] == per_step["n_runs"]]
+    if protocol == "best":
+        ranked = common.sort_values([*CELL, "seed_mean", "step"],
+                                    ascending=[True] * len(CELL) + [False, True])
+    else:
+        ranked = common.sort_values([*CELL, "step"], ascending=[True] * len(CELL) + [False])
+    chosen = ranked.groupby(CELL, observed=True, sort=True).head(1)
+    return chosen[[*CELL, "step", "seed_mean"]].reset_index(drop=True)
+
+
+def _at_steps(frame: pd.DataFrame, steps: pd.DataFrame) -> pd.DataFrame:
+    return frame.merge(steps[[*CELL, "step"]], on=[*CELL, "step"])
+
+
+def cell_results(tasks: pd.DataFrame, runs: pd.DataFrame | None = None,
+                 protocols: Sequence[str] = PROTOCOLS) -> pd.DataFrame:
+    """Per cell, task and protocol: mean ± std over seeds of the per-task IQM at the chosen step.
+
+    The task ``whole_performance`` is the domain score (mean ± std over seeds of each seed's
+    mean over tasks), as the paper's tables. Columns: regime, dataset, domain, method, task,
+    protocol, step, mean, std, n_seeds, max_step (largest step any run of the cell reached) and,
+    with ``runs``, n_finished, n_runs and source.
+    """
+    domains = domain_scores(tasks)
+    max_step = domains.groupby(CELL, observed=True)["step"].max().rename("max_step")
+    parts = []
+    for protocol in protocols:
+        steps = protocol_steps(domains, protocol)
+        per_task = (_at_steps(tasks, steps).groupby([*CELL, "task"], observed=True)["iqm"]
+                    .agg(mean="mean", std="std", n_seeds="count").reset_index())
+        whole = (_at_steps(domains, steps).groupby(CELL, observed=True)["score"]
+                 .agg(mean="mean", std="std", n_seeds="count").reset_index())
+        whole["task"] = WHOLE
+        both = pd.concat([per_task.astype({"task": str}), whole], ignore_index=True)
+        both = both.merge(steps[[*CELL, "step"]], on=CELL)
+        both["protocol"] = protocol
+        parts.append(both)
+    out = pd.concat(parts, ignore_index=True).merge(max_step.reset_index(), on=CELL)
+    for name in CELL:
+        out[name] = out[name].astype(str)
+    if runs is not None and len(runs):
+        status = runs.assign(finished=runs["status"].astype(str) == "finished")
+        per_cell = (status.groupby(CELL, observed=True)
+                    .agg(n_finished=("finished", "sum"), n_runs=("run", "count"),
+                         source=("source", lambda s: ",".join(sorted(set(map(str, s))))))
+                    .reset_index())
+        for name in CELL:
+            per_cell[name] = per_cell[name].astype(str)
+        out = out.merge(per_cell, on=CELL, how="left")
+    columns = ["regime", "dataset", "domain", "method", "task", "protocol", "step", "mean", "std",
+               "n_seeds", "max_step"]
+    extra = [c for c in ("n_finished", "n_runs", "source") if c in out]
+    return out[columns + extra].sort_values(
+        ["regime", "protocol", "dataset", "domain", "method", "task"]).reset_index(drop=True)
+
+
+def learning_curves(tasks: pd.DataFrame) -> pd.DataFrame:
+    """Per cell and step: mean and std (ddof=1) over seeds of the domain score, and n_seeds."""
+    curves = (domain_scores(tasks).groupby([*CELL, "step"], observed=True)["score"]
+              .agg(mean="mean", std="std", n_seeds="count").reset_index())
+    for name in CELL:
+        curves[name] = curves[name].astype(str)
+    return curves
+
+
+def max_return(domain: str) -> float:
+    """The largest possible return (walker/quadruped 1000, jaco 250, kitchen 4 subtasks)."""
+    from zsrl_bench.envs import get_domain  # noqa: PLC0415 (dm_control: import when needed)
+
+    return get_domain(domain).spec.best_return
+
+
+@dataclass
+class Matrices:
+    """rliable's data contract for one regime and protocol.
+
+    scores: {method: [runs, tasks]} per-task IQM / max return of the domain, at each cell's
+    protocol step; tasks: the (domain, dataset, task) column labels (the tasks every method has);
+    runs: {method: rows kept}; dropped: {method: seeds dropped so that each of the method's cells
+    contributes the same number of runs (its smallest seed count; seeds taken in sorted order)};
+    left_out: {method: tasks it has that not every method has}.
+    """
+
+    scores: dict[str, np.ndarray]
+    tasks: list[tuple[str, str, str]]
+    runs: dict[str, int] = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)
+    left_out: dict[str, int] = field(default_factory=dict)
+
+
+def score_matrices(tasks: pd.DataFrame, regime: str, protocol: str,
+                   methods: Sequence[str] | None = None,
+                   max_returns: dict[str, float] | None = None) -> Matrices:
+    """{method: [runs, tasks]} for rliable: normalised per-task IQM at the protocol's steps."""
+    tasks = tasks[tasks["regime"].astype(str) == regime]
+    if tasks.empty:
+        return Matrices({}, [])
+    steps = protocol_steps(domain_scores(tasks), protocol)
+    chosen = _at_steps(tasks, steps)
+    chosen = chosen.assign(method=chosen["method"].astype(str), domain=chosen["domain"].astype(str),
+                           dataset=chosen["dataset"].astype(str), task=chosen["task"].astype(str))
+    tops = {d: (max_returns or {}).get(d) or max_return(d) for d in chosen["domain"].unique()}
+    chosen["score"] = chosen["iqm"] / chosen["domain"].map(tops)
+    methods = list(methods) if methods is not None else sorted(chosen["method"].unique())
+    methods = [m for m in methods if m in set(chosen["method"])]
+    label = ["domain", "dataset", "task"]
+    have = {m: set(map(tuple, chosen.loc[chosen["method"] == m, label].drop_duplicates()
+                       .to_numpy())) for m in methods}
+    common = sorted(set.intersection(*have.values())) if have else []
+    out = Matrices({}, common)
+    if not common:
+        return out
+    columns = pd.MultiIndex.from_tuples(common, names=label)
+    for m in methods:
+        mine = chosen[chosen["method"] == m]
+        mine = mine[pd.MultiIndex.from_frame(mine[label]).isin(columns)].copy()
+        mine["replicate"] = mine.groupby(["domain", "dataset", "task"])["seed"].rank(
+            method="first").astype(int) - 1
+        seeds = mine.groupby(["domain", "dataset"])["seed"].nunique()
+        n = int(seeds.min())
+        wide = mine[mine["replicate"] < n].pivot(index="replicate", columns=label,
+                                                 values="score")
+        out.scores[m] = wide.reindex(columns=columns).to_numpy(dtype=np.float64)  # [runs, tasks]
+        out.runs[m] = n
+        out.dropped[m] = int((seeds - n).sum())
+        out.left_out[m] = len(have[m]) - len(common)
+    return out
+
+
+@contextlib.contextmanager
+def _global_seed(seed: int) -> Iterator[None]:
+    """Seed np.random for one rliable call, then restore it.
+
+    rliable 1.2.0's StratifiedBootstrap draws its indices with the global ``np.random.choice``;
+    the ``random_state`` argument alone does not fix the CIs (two calls with
+    RandomState(s) differ), so both are set.
+    """
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)  # arch: random_state is deprecated
+            yield
+    finally:
+        np.random.set_state(state)
+
+
+def _key_seed(seed: int, key: str) -> int:
+    """A seed per method (or pair): its CI does not change when other methods are added."""
+    return (seed * 1_000_003 + zlib.crc32(key.encode())) % 2**32
+
+
+def _interval(scores: np.ndarray | list[np.ndarray], func: Callable[..., np.ndarray], reps: int,
+              seed: int, key: str) -> tuple[np.ndarray, np.ndarray]:
+    with _global_seed(_key_seed(seed, key)):
+        point, interval = rly.get_interval_estimates(
+            {key: scores}, func, reps=reps,
+            random_state=np.random.RandomState(_key_seed(seed, key)))
+    return point[key], interval[key]
+
+
+def _iqm(scores: np.ndarray) -> np.ndarray:
+    return np.array([metrics.aggregate_iqm(scores)])
+
+
+def aggregate_iqm(matrices: dict[str, np.ndarray], reps: int = 50_000, seed: int = 0
+                  ) -> pd.DataFrame:
+    """IQM over runs x tasks per method with 95 % stratified-bootstrap CIs (percentile).
+
+    matrices: {method: [runs, tasks]}. Columns: method, iqm, ci_low, ci_high, runs, tasks.
+    """
+    rows = []
+    for method, scores in matrices.items():
+        point, interval = _interval(scores, _iqm, reps, seed, method)
+        rows.append({"method": method, "iqm": float(point[0]), "ci_low": float(interval[0, 0]),
+                     "ci_high": float(interval[1, 0]), "runs": scores.shape[0],
+                     "tasks": scores.shape[1]})
+    return pd.DataFrame(rows, columns=["method", "iqm", "ci_low", "ci_high", "runs", "tasks"])
+
+
+def poi_vectorised(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
+    """rliable's probability of improvement P(X > Y), without the per-task Mann-Whitney call.
+
+    scores_x [n, tasks], scores_y [m, tasks] -> [1]: per task P(x > y) + 0.5 P(x = y) over all
+    n x m pairs (the U statistic / (n m)), averaged over tasks. Equals
+    ``rliable.metrics.probability_of_improvement`` (tests check it) at ~100x the speed, which the
+    bootstrap needs.
+    """
+    x, y = scores_x[:, None, :], scores_y[None, :, :]  # [n, 1, T], [1, m, T]
+    per_task = (x > y).mean(axis=(0, 1)) + 0.5 * (x == y).mean(axis=(0, 1))
+    return np.array([per_task.mean()])
+
+
+def probability_of_improvement(matrices: dict[str, np.ndarray], reps: int = CURVE_REPS,
+                               seed: int = 0, pairs: Sequence[tuple[str, str]] | None = None
+                               ) -> pd.DataFrame:
+    """P(X > Y) per pair with 95 % CIs (independent stratified bootstrap of X's and Y's runs).
+
+    pairs: (X, Y) names; default every pair, X the later method in ``matrices``' order (so a
+    proposed method listed last is X). The point estimate is rliable's own
+    ``metrics.probability_of_improvement``. Columns: x, y, poi, ci_low, ci_high, tasks.
+    """
+    names = list(matrices)
+    if pairs is None:
+        pairs = [(names[j], names[i]) for j in range(len(names)) for i in range(j)]
+    rows = []
+    for x, y in pairs:
+        key = f"{x} > {y}"
+        _, interval = _interval([matrices[x], matrices[y]], poi_vectorised, reps, seed, key)
+        rows.append({"x": x, "y": y,
+                     "poi": float(metrics.probability_of_improvement(matrices[x], matrices[y])),
+                     "ci_low": float(interval[0, 0]), "ci_high": float(interval[1, 0]),
+                     "tasks": matrices[x].shape[1]})
+    return pd.DataFrame(rows, columns=["x", "y", "poi", "ci_low", "ci_high", "tasks"])
+
+
+def _score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """Fraction of runs x tasks scores > tau, per tau (rliable's run_score_deviation, batched)."""
+    return (scores.reshape(-1, 1) > taus.reshape(1, -1)).mean(axis=0)
+
+
+def performance_profiles(matrices: dict[str, np.ndarray], taus: np.ndarray | None = None,
+                         reps: int = CURVE_REPS, seed: int = 0) -> pd.DataFrame:
+    """Score distributions (fraction of runs x tasks with normalised score > tau) with 95 % CIs.
+
+    Columns: method, tau, fraction, ci_low, ci_high.
+    """
+    taus = np.linspace(0.0, 1.0, 81) if taus is None else np.asarray(taus, dtype=np.float64)
+    parts = []
+    for method, scores in matrices.items():
+        with _global_seed(_key_seed(seed, method)):
+            profile, interval = rly.create_performance_profile(
+                {method: scores}, taus, custom_profile_func=_score_distribution, reps=reps)
+        parts.append(pd.DataFrame({"method": method, "tau": taus, "fraction": profile[method],
+                                   "ci_low": interval[method][0],
+                                   "ci_high": interval[method][1]}))
+    if not parts:
+        return pd.DataFrame(columns=["method", "tau", "fraction", "ci_low", "ci_high"])
+    return pd.concat(parts, ignore_index=True)

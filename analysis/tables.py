@@ -1,0 +1,367 @@
+"""The paper's tables from ``scores.cell_results``: Markdown, LaTeX and CSV.
+
+    domain table  (Table 1 full data / Table 2 100k): rows (dataset, domain), one column per
+                  method, cells "mean ± std" over seeds of the domain score, best per row bold
+    task table    (appendix tab:fullresult / tab:smallsampleresult): rows (dataset, domain, task),
+                  the domain score as the last row of each domain ("whole performance")
+    comparison    this run beside the paper's numbers (analysis/paper_results.csv) for the cells
+                  both have
+
+Every table exists for both protocols (``best``, ``last``), named in the title and file name.
+Row, column and task order, and display names, follow the paper (read from paper_results.csv);
+names the paper lacks follow in sorted order.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, WHOLE
+from zsrl_bench.atomic import write_text
+
+PAPER_CSV = Path(__file__).with_name("paper_results.csv")
+# regime: (main table, appendix table, data) of the paper
+PAPER_TABLES = {"full": ("Table 1", "Appendix tab:fullresult", "full datasets"),
+                "100k": ("Table 2", "Appendix tab:smallsampleresult", "100k-transition subsamples")}
+MISSING = "–"
+
+
+@functools.cache
+def paper_results() -> pd.DataFrame:
+    """The paper's reported numbers: regime, dataset, domain, task, method (display), mean, std.
+
+    ``task == "whole_performance"`` rows are the domain scores (Tables 1 and 2); the others are
+    the appendix per-task numbers. Adds ``method_id``, the registry name (``SF-LAP`` -> sf_lap).
+    """
+    paper = pd.read_csv(PAPER_CSV)
+    paper["method_id"] = paper["method"].map(method_id)
+    return paper
+
+
+def method_id(display: str) -> str:
+    """Registry name of a paper display name: ``SF-LAP`` -> ``sf_lap``, ``FB`` -> ``fb``."""
+    return display.lower().replace("-", "_")
+
+
+@functools.cache
+def paper_order(column: str) -> tuple[str, ...]:
+    values = paper_results()["method_id" if column == "method" else column]
+    return tuple(dict.fromkeys(values))
+
+
+def ordered(values: Iterable[str], column: str) -> list[str]:
+    """``values`` in the paper's order for ``column`` (method, dataset, ...), then sorted."""
+    known = paper_order(column)
+    values = list(dict.fromkeys(map(str, values)))
+    rank = {v: i for i, v in enumerate(known)}
+    return sorted(values, key=lambda v: (v == WHOLE, rank.get(v, len(rank)), v))
+
+
+def sort_paper(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
+    """Rows sorted by ``columns``, each in the paper's order (see ``ordered``)."""
+    if frame.empty:
+        return frame
+    ranks = {}
+    for c in columns:
+        rank = {v: i for i, v in enumerate(ordered(frame[c], c))}
+        ranks[f"_rank_{c}"] = frame[c].astype(str).map(rank)
+    ranked = frame.assign(**ranks).sort_values(list(ranks), kind="stable")
+    return ranked.drop(columns=list(ranks)).reset_index(drop=True)
+
+
+def display_method(name: str) -> str:
+    names = {method_id(d): d for d in dict.fromkeys(paper_results()["method"])}
+    return names.get(name, name)
+
+
+def display(value: str, column: str) -> str:
+    """Row labels as in the paper: RND, Walker, reach top right, whole performance."""
+    if column == "method":
+        return display_method(value)
+    if column == "dataset":
+        return value.upper()
+    if column == "domain":
+        return value.capitalize()
+    return value.replace("_", " ")
+
+
+def _fmt(mean: float, std: float, decimals: int) -> str:
+    if math.isnan(std):  # a single seed
+        return f"{mean:.{decimals}f}"
+    return f"{mean:.{decimals}f} ± {std:.{decimals}f}"
+
+
+def _select(cells: pd.DataFrame, regime: str, protocol: str, per_task: bool) -> pd.DataFrame:
+    sub = cells[(cells["regime"] == regime) & (cells["protocol"] == protocol)]
+    return sub if per_task else sub[sub["task"] == WHOLE]
+
+
+def _row_keys(sub: pd.DataFrame, per_task: bool) -> list[tuple[str, ...]]:
+    rows = []
+    for dataset in ordered(sub["dataset"], "dataset"):
+        in_dataset = sub[sub["dataset"] == dataset]
+        for domain in ordered(in_dataset["domain"], "domain"):
+            if not per_task:
+                rows.append((dataset, domain))
+                continue
+            tasks = in_dataset.loc[in_dataset["domain"] == domain, "task"]
+            rows.extend((dataset, domain, task) for task in ordered(tasks, "task"))
+    return rows
+
+
+def table_frame(cells: pd.DataFrame, regime: str, protocol: str, per_task: bool = False,
+                decimals: int = 0) -> pd.DataFrame:
+    """The long rows of one table with ``text`` (mean ± std), ``best`` and ``flag`` columns.
+
+    best: the row's highest mean after rounding to ``decimals`` (ties all best; only when the
+    row has at least two methods). flag: the cell has fewer seeds than the table's most, or
+    runs that are not finished.
+    """
+    sub = _select(cells, regime, protocol, per_task).copy()
+    if sub.empty:
+        return sub.assign(text=pd.Series(dtype=str), best=pd.Series(dtype=bool),
+                          flag=pd.Series(dtype=bool))
+    sub["text"] = [_fmt(m, s, decimals) for m, s in zip(sub["mean"], sub["std"], strict=True)]
+    rounded = sub["mean"].round(decimals)
+    row = ["dataset", "domain", "task"] if per_task else ["dataset", "domain"]
+    top = rounded.groupby([sub[c] for c in row]).transform("max")
+    width = sub.groupby(row)["method"].transform("nunique")
+    sub["best"] = (rounded == top) & (width >= 2)
+    most = sub["n_seeds"].max()
+    unfinished = (sub["n_finished"] < sub["n_runs"]) if "n_finished" in sub else False
+    sub["flag"] = (sub["n_seeds"] < most) | unfinished
+    return sort_paper(sub, [*row, "method"])
+
+
+def _title(regime: str, protocol: str, per_task: bool) -> str:
+    what = "per-task IQM" if per_task else "IQM domain scores"
+    if regime in PAPER_TABLES:
+        number, appendix, data = PAPER_TABLES[regime]
+        layout = f"{appendix} layout" if per_task else f"{number} layout"
+        return f"{layout}, {data}: {what}, {PROTOCOL_TITLES[protocol]}"
+    return f"Regime {regime}: {what}, {PROTOCOL_TITLES[protocol]}"
+
+
+def _caption(frame: pd.DataFrame, protocol: str, per_task: bool) -> str:
+    seeds = sorted(set(frame["n_seeds"])) if len(frame) else []
+    seed_text = "/".join(map(str, seeds))
+    steps = sorted(set(frame["step"])) if len(frame) else []
+    step_text = (f"step {steps[0]}" if len(steps) == 1 else
+                 f"per cell, steps {steps[0]}–{steps[-1]}: see the CSV") if steps else ""
+    pick = ("the evaluation step whose seed-averaged domain score is highest"
+            if protocol == "best" else "the last evaluation step every seed reached")
+    score = ("IQM over evaluation episodes per task; whole performance = mean over the domain's "
+             "tasks" if per_task else "domain score = mean over the domain's tasks of the "
+             "per-task IQM over evaluation episodes")
+    seeds_text = ("one seed (no std)" if seed_text == "1" else
+                  f"mean ± std over {seed_text} seeds (std with ddof=1)")
+    return f"{score[0].upper()}{score[1:]}; at {pick} ({step_text}); {seeds_text}; " \
+        "best per row in bold."
+
+
+def _notes(frame: pd.DataFrame) -> list[str]:
+    notes = []
+    for _, r in frame[frame["flag"]].drop_duplicates(["dataset", "domain", "method"]).iterrows():
+        finished = (f", {int(r['n_finished'])}/{int(r['n_runs'])} runs finished"
+                    if "n_finished" in r and not pd.isna(r["n_finished"]) else "")
+        n = int(r["n_seeds"])
+        notes.append(f"{display_method(r['method'])} {r['dataset']}/{r['domain']}: "
+                     f"{n} seed{'s' if n != 1 else ''} at step {int(r['step'])}{finished}")
+    return notes
+
+
+def _grid(frame: pd.DataFrame, per_task: bool, methods: Sequence[str] | None
+          ) -> tuple[list[tuple[str, ...]], list[str], dict[tuple[str, ...], pd.Series]]:
+    methods = list(methods) if methods else ordered(frame["method"], "method")
+    key = ["dataset", "domain", "task", "method"] if per_task else ["dataset", "domain", "method"]
+    by_key = {tuple(r[k] for k in key): r for _, r in frame.iterrows()}
+    return _row_keys(frame, per_task), methods, by_key
+
+
+def to_markdown(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool = False,
+                methods: Sequence[str] | None = None) -> str:
+    """One table as Markdown (title, header, rows, caption, notes on flagged cells)."""
+    rows, methods, cells = _grid(frame, per_task, methods)
+    head = ["Dataset", "Domain"] + (["Task"] if per_task else []) + [display_method(m)
+                                                                     for m in methods]
+    lines = [f"### {_title(regime, protocol, per_task)}", "", "| " + " | ".join(head) + " |",
+             "|" + "|".join([":--"] * (len(head) - len(methods)) + ["--:"] * len(methods)) + "|"]
+    previous: tuple[str, ...] = ()
+    for row in rows:
+        labels = [display(v, c) for v, c in zip(row, ["dataset", "domain", "task"], strict=False)]
+        shown = [lab if row[: i + 1] != previous[: i + 1] else "" for i, lab in enumerate(labels)]
+        previous = row
+        texts = []
+        for m in methods:
+            cell = cells.get((*row, m))
+            if cell is None:
+                texts.append(MISSING)
+                continue
+            text = f"**{cell['text']}**" if cell["best"] else cell["text"]
+            texts.append(text + ("†" if cell["flag"] else ""))
+        lines.append("| " + " | ".join(shown + texts) + " |")
+    lines += ["", _caption(frame, protocol, per_task)]
+    notes = _notes(frame)
+    if notes:
+        lines += ["", "† " + "; ".join(notes) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _tex_escape(text: str) -> str:
+    for char, repl in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"),
+                       ("#", r"\#")):
+        text = text.replace(char, repl)
+    return text
+
+
+def to_latex(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool = False,
+             methods: Sequence[str] | None = None) -> str:
+    """One table as a LaTeX ``table`` (booktabs rules; cells ``661 $\\pm$ 10``, best bold)."""
+    rows, methods, cells = _grid(frame, per_task, methods)
+    n_labels = 3 if per_task else 2
+    head = ["Dataset", "Domain"] + (["Task"] if per_task else []) + [display_method(m)
+                                                                     for m in methods]
+    kind = "tasks" if per_task else "domains"
+    title = _tex_escape(_title(regime, protocol, per_task))
+    caption = _tex_escape(_caption(frame, protocol, per_task)).replace("±", r"$\pm$")
+    lines = [r"\begin{table}[t]", r"\centering",
+             rf"\caption{{\small \textbf{{{title}.}} {caption}}}",
+             rf"\label{{tab:zsrl-{kind}-{regime}-{protocol}}}",
+             rf"\begin{{tabular}}{{{'l' * n_labels}|{'c' * len(methods)}}}", r"\toprule",
+             " & ".join(rf"\textbf{{{_tex_escape(h)}}}" for h in head) + r" \\", r"\midrule"]
+    previous: tuple[str, ...] = ()
+    for row in rows:
+        if previous and row[0] != previous[0]:
+            lines.append(r"\midrule")
+        elif per_task and previous and row[1] != previous[1]:
+            lines.append(rf"\cmidrule(lr){{2-{n_labels + len(methods)}}}")
+        labels = [display(v, c) for v, c in zip(row, ["dataset", "domain", "task"], strict=False)]
+        shown = [_tex_escape(lab) if row[: i + 1] != previous[: i + 1] else ""
+                 for i, lab in enumerate(labels)]
+        previous = row
+        texts = []
+        for m in methods:
+            cell = cells.get((*row, m))
+            if cell is None:
+                texts.append("--")
+                continue
+            text = cell["text"].replace("±", r"$\pm$")
+            text = rf"\textbf{{{text}}}" if cell["best"] else text
+            texts.append(text + (r"$^\dagger$" if cell["flag"] else ""))
+        lines.append(" & ".join(shown + texts) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    notes = _notes(frame)
+    if notes:
+        lines.append(r"\par\smallskip\footnotesize $^\dagger$ " + _tex_escape("; ".join(notes))
+                     + ".")
+    lines.append(r"\end{table}")
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(frame: pd.DataFrame) -> str:
+    """The table's numbers, one row per (dataset, domain[, task], method)."""
+    columns = [c for c in ("regime", "protocol", "dataset", "domain", "task", "method", "step",
+                           "mean", "std", "n_seeds", "n_finished", "n_runs", "max_step", "best")
+               if c in frame]
+    return frame[columns].to_csv(index=False, lineterminator="\n")
+
+
+def paper_comparison(cells: pd.DataFrame, paper: pd.DataFrame | None = None) -> pd.DataFrame:
+    """This run's numbers beside the paper's, for the (regime, dataset, domain, task, method)
+    both have. Ours: the "best" protocol (the paper's), with "last" beside it; only ExORL data.
+
+    Columns: regime, dataset, domain, task, method, ours_mean, ours_std, n_seeds, step,
+    ours_last_mean, ours_last_std, paper_mean, paper_std, diff (ours_mean - paper_mean).
+    """
+    paper = paper_results() if paper is None else paper
+    if "method_id" not in paper:
+        paper = paper.assign(method_id=paper["method"].map(method_id))
+    ours = cells if "source" not in cells else cells[cells["source"] == "exorl"]
+    key = ["regime", "dataset", "domain", "task", "method"]
+    best = ours[ours["protocol"] == "best"][[*key, "mean", "std", "n_seeds", "step"]].rename(
+        columns={"mean": "ours_mean", "std": "ours_std"})
+    last = ours[ours["protocol"] == "last"][[*key, "mean", "std"]].rename(
+        columns={"mean": "ours_last_mean", "std": "ours_last_std"})
+    theirs = paper.rename(columns={"mean": "paper_mean", "std": "paper_std"}).drop(
+        columns="method").rename(columns={"method_id": "method"})
+    out = best.merge(last, on=key, how="left").merge(theirs, on=key, how="inner")
+    out["diff"] = out["ours_mean"] - out["paper_mean"]
+    return sort_paper(out, ["regime", "dataset", "domain", "task", "method"])
+
+
+def comparison_markdown(comparison: pd.DataFrame, decimals: int = 0) -> str:
+    lines = ["### This run vs the paper (best evaluation protocol, as the paper; last beside it)",
+             "", "| Regime | Dataset | Domain | Task | Method | ours (best) | ours (last) | "
+             "paper | ours − paper | seeds |", "|:--|:--|:--|:--|:--|--:|--:|--:|--:|--:|"]
+    for _, r in comparison.iterrows():
+        last = (MISSING if pd.isna(r["ours_last_mean"]) else
+                _fmt(r["ours_last_mean"], r["ours_last_std"], decimals))
+        lines.append(
+            f"| {r['regime']} | {display(r['dataset'], 'dataset')} | "
+            f"{display(r['domain'], 'domain')} | {display(r['task'], 'task')} | "
+            f"{display_method(r['method'])} | {_fmt(r['ours_mean'], r['ours_std'], decimals)} | "
+            f"{last} | {_fmt(r['paper_mean'], r['paper_std'], decimals)} | "
+            f"{r['diff']:+.{decimals}f} | {int(r['n_seeds'])} |")
+    if comparison.empty:
+        lines.append("| (no cell in common with the paper: ExORL rnd/aps/proto/diayn only) |"
+                     + " |" * 9)
+    return "\n".join(lines) + "\n"
+
+
+def comparison_latex(comparison: pd.DataFrame, decimals: int = 0) -> str:
+    """The comparison as a ``longtable`` (it runs over pages at full scale; needs longtable and
+    booktabs)."""
+    header = (r"\textbf{Regime} & \textbf{Dataset} & \textbf{Domain} & \textbf{Task} & "
+              r"\textbf{Method} & \textbf{ours (best)} & \textbf{paper} & \textbf{diff} \\")
+    lines = [r"\begin{longtable}{lllll|ccc}",
+             r"\caption{\small This run vs the paper (best evaluation protocol, as the paper; "
+             r"mean $\pm$ std over seeds).}\label{tab:zsrl-paper-comparison} \\", r"\toprule",
+             header, r"\midrule", r"\endfirsthead", r"\toprule", header, r"\midrule",
+             r"\endhead"]
+    for _, r in comparison.iterrows():
+        ours = _fmt(r["ours_mean"], r["ours_std"], decimals).replace("±", r"$\pm$")
+        theirs = _fmt(r["paper_mean"], r["paper_std"], decimals).replace("±", r"$\pm$")
+        cells = [r["regime"], display(r["dataset"], "dataset"), display(r["domain"], "domain"),
+                 display(r["task"], "task"), display_method(r["method"])]
+        lines.append(" & ".join(_tex_escape(c) for c in cells)
+                     + f" & {ours} & {theirs} & ${r['diff']:+.{decimals}f}$ \\\\")
+    lines += [r"\bottomrule", r"\end{longtable}"]
+    return "\n".join(lines) + "\n"
+
+
+def write_tables(cells: pd.DataFrame, out_dir: str | Path, methods: Sequence[str] | None = None,
+                 compare: bool = True, decimals: int = 0) -> dict[str, Path]:
+    """Every table of ``cells`` as .md/.tex/.csv under ``out_dir``; {name: path}.
+
+    Names: ``domains_<regime>_<protocol>``, ``tasks_<regime>_<protocol>``,
+    ``paper_comparison``.
+    """
+    out = Path(out_dir)
+    written: dict[str, Path] = {}
+    for regime in ordered(cells["regime"], "regime"):
+        for protocol in PROTOCOLS:
+            for per_task in (False, True):
+                frame = table_frame(cells, regime, protocol, per_task, decimals)
+                if frame.empty:
+                    continue
+                name = f"{'tasks' if per_task else 'domains'}_{regime}_{protocol}"
+                for ext, text in (("md", to_markdown(frame, regime, protocol, per_task, methods)),
+                                  ("tex", to_latex(frame, regime, protocol, per_task, methods)),
+                                  ("csv", to_csv(frame))):
+                    path = out / f"{name}.{ext}"
+                    write_text(path, text)
+                    written[f"{name}.{ext}"] = path
+    if compare:
+        comparison = paper_comparison(cells)
+        for ext, text in (("md", comparison_markdown(comparison, decimals)),
+                          ("tex", comparison_latex(comparison, decimals)),
+                          ("csv", comparison.to_csv(index=False, lineterminator="\n"))):
+            path = out / f"paper_comparison.{ext}"
+            write_text(path, text)
+            written[f"paper_comparison.{ext}"] = path
+    return written
