@@ -26,9 +26,10 @@ def main() -> int:
           "(smaller nets and batch than the paper's 1M updates at batch 512)", file=sys.stderr)
     run_grid(GridConfig(grid="demo"))
     run_report(ReportConfig(grid="demo", reps=DEMO_REPS))
-    table = results_root() / "reports" / "demo" / "table_full_best.md"
-    if table.is_file():
-        print(table.read_text())
+    tables = results_root() / "reports" / "demo" / "tables"
+    for name in ("tasks_full_best.md", "tasks_full_last.md"):
+        if (tables / name).is_file():
+            print((tables / name).read_text())
     print(f"[demo] done in {time.perf_counter() - began:.0f} s; report: "
           f"{results_root() / 'reports' / 'demo'}")
     return 0
