@@ -31,3 +31,16 @@ bench: setup
 
 clean:
 	rm -rf $(VENV) .pytest_cache
+
+# A small local dataset axis for walker: random and the four exploration collectors (URLB's
+# agents, preset=cpu: docs/collectors.md), then a coverage summary (summary_vs_*.png).
+DATASET_EPISODES ?= 10
+COLLECT_THREADS ?= 1
+.PHONY: datasets
+datasets: setup
+	$(BIN)/zsrl collect domain=walker policy=random episodes=$(DATASET_EPISODES)
+	for policy in rnd aps proto diayn; do \
+		$(BIN)/zsrl collect domain=walker policy=$$policy episodes=$(DATASET_EPISODES) \
+			preset=cpu threads=$(COLLECT_THREADS) || exit 1; \
+	done
+	$(BIN)/zsrl dataset-summary domain=walker dataset=random compare=[rnd,aps,proto,diayn]

@@ -48,6 +48,8 @@ COMMANDS: dict[str, Command] = {
                        "collect episodes in the ExORL format"),
     "relabel": Command(commands.RelabelConfig, commands.run_relabel,
                        "write per-task reward files from stored physics"),
+    "dataset-summary": Command(commands.DatasetSummaryConfig, commands.run_dataset_summary,
+                               "coverage statistics and a figure of datasets"),
     "train": Command(TrainConfig, run_train, "train one method offline and evaluate it zero-shot"),
     "eval": Command(EvalConfig, run_eval, "re-evaluate a run's latest checkpoint"),
     "grid": Command(GridConfig, run_grid, "run a grid of cells (local workers or Slurm)"),
@@ -59,7 +61,7 @@ COMMANDS: dict[str, Command] = {
 
 def _usage() -> str:
     lines = ["usage: zsrl <command> [key=value ...]", "", "commands:"]
-    lines += [f"  {name:<12s} {cmd.help}" for name, cmd in COMMANDS.items()]
+    lines += [f"  {name:<16s} {cmd.help}" for name, cmd in COMMANDS.items()]
     lines += ["", "`zsrl <command> --help` lists a command's options."]
     return "\n".join(lines)
 

@@ -5,8 +5,11 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
-from zsrl_bench.data.collect import collect
+from zsrl_bench.atomic import write_json
+from zsrl_bench.data.collect import EpisodeReport, collect
 from zsrl_bench.data.dataset import load_raw
 from zsrl_bench.data.relabel import relabel
 from zsrl_bench.envs import check_tasks, get_domain
@@ -21,20 +24,38 @@ class CollectConfig:
     seed: int = 0  # collection seed; episode i uses (seed, i)
     dataset: str | None = None  # dataset name; default: the policy's name
     data_root: str | None = None  # default: $ZSRL_DATA or <repo>/datasets
+    preset: str | None = None  # learning policies: cpu | tiny (docs/collectors.md); None: URLB's
+    agent: dict[str, Any] = field(default_factory=dict)  # policy overrides: agent.batch_size=256
+    checkpoint_every: int = 1  # learning policies: episodes between agent checkpoints
+    threads: int | None = None  # torch CPU threads; None: torch's default (1 on a busy machine)
 
 
 def run_collect(cfg: CollectConfig) -> None:
     get_domain(cfg.domain)
     root = data_root(cfg.data_root)
     began = time.perf_counter()
+    if cfg.threads:
+        import torch
 
-    def progress(done: int, total: int, steps_per_second: float, episode_return: float) -> None:
-        print(f"\rcollect {cfg.domain}/{cfg.policy}: episode {done}/{total} "
-              f"({steps_per_second:,.0f} steps/s, return {episode_return:.1f})",
-              end="", file=sys.stderr, flush=True)
+        torch.set_num_threads(cfg.threads)
 
-    path = collect(cfg.domain, cfg.policy, cfg.episodes, root, cfg.seed, cfg.dataset, progress)
-    print(file=sys.stderr)
+    overwriting = []  # a random collection rewrites one line; a learning one logs each episode
+
+    def report(r: EpisodeReport) -> None:
+        learning = "updates" in r.stats
+        intrinsic = r.stats.get("intrinsic_reward")
+        extra = (f", intrinsic reward {intrinsic:.3f}" if intrinsic is not None else "") + (
+            f", {r.stats['updates']} updates" if learning else "")
+        print(f"\rcollect {cfg.domain}/{cfg.policy}: episode {r.done}/{r.total} "
+              f"({r.steps_per_second:,.0f} env steps/s, return {r.episode_return:.1f}{extra})",
+              end="" if not learning else "\n", file=sys.stderr, flush=True)
+        overwriting[:] = [] if learning else [True]
+
+    path = collect(cfg.domain, cfg.policy, cfg.episodes, root, cfg.seed, cfg.dataset,
+                   preset=cfg.preset, overrides=cfg.agent, report=report,
+                   checkpoint_every=cfg.checkpoint_every)
+    if overwriting:
+        print(file=sys.stderr)
     raw = load_raw(path, get_domain(cfg.domain).spec, use_cache=False)
     print(f"dataset {path}: {raw.num_episodes} episodes, {len(raw.observations)} rows, "
           f"{raw.observations.shape[1]}-d observations, {raw.actions.shape[1]}-d actions "
@@ -61,3 +82,36 @@ def run_relabel(cfg: RelabelConfig) -> None:
           f"(rewards/<task>/<episode>.npy)")
     for task, mean in means.items():
         print(f"  {task:<20s} mean reward {mean:.4f}")
+
+
+@dataclass
+class DatasetSummaryConfig:
+    domain: str = "walker"
+    dataset: str = "random"  # dataset name (folder under <source>/<domain>/)
+    source: str = "local"  # local | exorl
+    compare: list[str] = field(default_factory=list)  # more datasets of the domain to overlay
+    grid: int = 20  # cells per axis of the coverage grid over the 2-D PCA projection
+    max_episodes: int | None = None  # first N sorted episodes of each dataset
+    out: str | None = None  # PNG path; default <dataset>/summary[_vs_<others>].png (+ .json)
+    data_root: str | None = None
+
+
+def run_dataset_summary(cfg: DatasetSummaryConfig) -> None:
+    from zsrl_bench.data.summary import format_summary, plot_summary, summarize
+
+    spec = get_domain(cfg.domain).spec
+    root = data_root(cfg.data_root)
+    names = list(dict.fromkeys([cfg.dataset, *cfg.compare]))
+    paths = {n: dataset_dir(root, cfg.source, cfg.domain, n) for n in names}
+    summary = summarize(paths, spec, cfg.grid, cfg.max_episodes)
+    title = f"{cfg.domain} ({cfg.source})"
+    print(format_summary(summary, title))
+    others = "_".join(names[1:])
+    out = Path(cfg.out) if cfg.out else paths[cfg.dataset] / (
+        f"summary_vs_{others}.png" if others else "summary.png")
+    plot_summary(summary, out, f"{title}: {', '.join(names)}")
+    write_json(out.with_suffix(".json"), {"domain": cfg.domain, "source": cfg.source,
+                                          "order": names, "grid": summary["grid"],
+                                          "explained_variance": summary["explained_variance"],
+                                          "datasets": summary["datasets"]})
+    print(f"figure {out} (statistics {out.with_suffix('.json')})")
