@@ -12,6 +12,7 @@ Everything is seeded: the same ``seed`` gives the same dataset, batches and retu
 from __future__ import annotations
 
 from collections.abc import Callable
+from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -130,3 +131,16 @@ def train(agent: Agent, data: dict[str, torch.Tensor], n_updates: int, batch_siz
     for step in range(n_updates):
         metrics = agent.update(sample_batch(data, batch_size, gen), step)
     return metrics
+
+
+def toy_goal_rows(data: dict[str, torch.Tensor]) -> SimpleNamespace:
+    """The episode view of a :func:`toy_dataset` that ``Agent.attach_dataset`` expects.
+
+    Rows are the transition indices ``data["index"]``: ``observations[i]`` is s'_i, ``rows`` are
+    all indices and ``episode_end[i]`` is the last transition of i's episode, so row i + k - 1
+    (clipped to the episode) is the state k steps after s_i, as in an ``OfflineDataset``.
+    """
+    index = data["index"]
+    end = (index // EPISODE_LENGTH) * EPISODE_LENGTH + EPISODE_LENGTH - 1
+    return SimpleNamespace(observations=data["next_obs"], rows=index,
+                           episode_end=end.clamp_max(len(index) - 1))

@@ -1,0 +1,93 @@
+"""SF-LAP: successor features on Laplacian eigenfunction features (Touati et al. 2023).
+
+phi(s) (sqrt(d)-normalised) is trained with the graph-Laplacian objective
+
+    L_phi = mean ||phi(s) - phi(s')||^2 [/ d]
+            + mean_{i != j} (phi_i^T phi_j)^2 - 2 mean_i phi_i^T phi_i,
+
+psi(s, a, z) with the min-head SF target phi(s') + gamma psibar_k*(s', a', z) and the Q-only loss,
+and a TD3 actor; the shared SF machinery is ``zsrl_bench.sf_agent``. z for a task is
+lstsq(phi(s'), r), sqrt(d)-normalised. Formulas and deviations: ``docs/methods/sf_lap.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+
+from zsrl_bench import fb_losses
+from zsrl_bench.batch import Batch
+from zsrl_bench.networks import BackwardNet
+from zsrl_bench.registry import register
+from zsrl_bench.sf_agent import SFAgentBase, SFConfig, SFModel
+
+
+def laplacian_loss(phi: torch.Tensor, next_phi: torch.Tensor, per_dim: bool = True
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Laplacian feature loss: phi(s) [N, d], phi(s') [N, d] -> (total, temporal, ortho).
+
+    temporal = mean_i ||phi_i - phi'_i||^2, divided by d when ``per_dim`` (the element mean both
+    reference codebases take); ortho = mean_{i != j} (phi_i^T phi_j)^2 - 2 mean_i phi_i^T phi_i.
+    """
+    squared = (phi - next_phi).pow(2)  # N x d
+    temporal = squared.mean() if per_dim else squared.sum(-1).mean()
+    ortho = fb_losses.orthonormality_loss(phi)
+    return temporal + ortho, temporal, ortho
+
+
+@dataclass
+class SFLAPConfig(SFConfig):
+    """SF-LAP hyperparameters. Defaults: zero-shot-rl's SF config (Laplacian features)."""
+
+    phi_hidden_dim: int = 256  # hidden width of phi
+    phi_hidden_layers: int = 3  # hidden layers of phi (first is Linear-LayerNorm-Tanh)
+    # temporal term as the element mean (/ d, as both reference codebases) instead of the mean
+    # squared norm of the written objective
+    lap_loss_per_dim: bool = True
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        # small nets for demos and laptop runs; same losses and rates
+        "demo": {
+            "psi_preprocessor_dims": (256, 128),
+            "psi_hidden_dim": 256,
+            "phi_hidden_dim": 128,
+            "actor_preprocessor_dims": (256, 128),
+            "actor_hidden_dim": 256,
+            "batch_size": 256,
+        },
+        # smallest nets, for smoke tests of the trainer and CLI on CPU
+        "tiny": {
+            "z_dim": 8,
+            "psi_preprocessor_dims": (32, 16),
+            "psi_hidden_dim": 32,
+            "phi_hidden_dim": 32,
+            "actor_preprocessor_dims": (32, 16),
+            "actor_hidden_dim": 32,
+            "batch_size": 32,
+        },
+    }
+
+
+class SFLAPModel(SFModel):
+    """Inference-only SF-LAP: Laplacian features phi (sqrt(d)-normalised), psi, actor."""
+
+    def __init__(self, cfg: SFLAPConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__(cfg, obs_dim, action_dim)
+        self.features = BackwardNet(obs_dim, cfg.z_dim, cfg.phi_hidden_dim, cfg.phi_hidden_layers,
+                                    normalize=True)
+
+
+@register("sf_lap", SFLAPConfig, "Successor features on Laplacian features (Touati et al. 2023)")
+class SFLAPAgent(SFAgentBase):
+    """SF-LAP training agent: the shared SF update with the Laplacian feature loss."""
+
+    model_cls = SFLAPModel
+    cfg: SFLAPConfig
+
+    def feature_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        n = len(batch)
+        both = self.model.features(torch.cat([batch.obs, batch.next_obs]))  # 2N x d
+        loss, temporal, ortho = laplacian_loss(both[:n], both[n:], self.cfg.lap_loss_per_dim)
+        return loss, {"lap_temporal_loss": temporal, "lap_ortho_loss": ortho}

@@ -1,0 +1,174 @@
+"""Training and evaluation speed of the registered methods; prints one JSON line per method.
+
+    python benchmarks/train_speed.py [algorithm=<name>] [batch_size=512] [device=cpu] [steps=20]
+        [warmup=3] [eval=false] [eval_episodes=10] [preset=<name>] [threads=<n>]
+
+Each method is built with its paper settings for walker (obs 24, action 6; per-domain defaults
+applied as the trainer does, then ``batch_size``) and updated on synthetic random batches that
+already sit on the device, so the number is the update's own cost. Peak memory is
+``torch.cuda.max_memory_allocated`` on CUDA and the process's peak RSS on CPU (``getrusage``;
+without ``algorithm=`` every method runs in its own process so the peaks do not mix).
+``eval=true`` also times :func:`zsrl_bench.evaluate.evaluate` on the 4 walker tasks x
+``eval_episodes`` episodes with random z's, batched (one network call per env step for all
+episodes) and one env at a time.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from zsrl_bench import registry  # noqa: E402
+from zsrl_bench.batch import Batch  # noqa: E402
+from zsrl_bench.config import parse  # noqa: E402
+from zsrl_bench.envs import get_domain  # noqa: E402
+from zsrl_bench.networks import sqrt_d_normalize  # noqa: E402
+from zsrl_bench.train import TrainConfig, algorithm_config  # noqa: E402
+
+DOMAIN = "walker"
+EPISODE_ROWS = 1001  # rows per synthetic episode (T + 1, as ExORL walker)
+EPISODES = 20  # synthetic episodes (HILP's goal sampler needs episode structure)
+N_BATCHES = 8  # distinct pre-built batches, cycled
+
+
+@dataclass
+class SpeedConfig:
+    algorithm: str | None = None  # a registered method; None: every one, each in a subprocess
+    batch_size: int = 512  # transitions per update (overrides the method's default)
+    device: str = "cpu"  # cpu | cuda | cuda:N
+    steps: int = 20  # timed updates
+    warmup: int = 3  # untimed updates first (allocator, lazy init)
+    eval: bool = False  # also time batched vs one-at-a-time evaluation
+    eval_episodes: int = 10  # episodes per walker task for eval=true
+    preset: str | None = None  # a method preset (e.g. tiny for a smoke run); None: paper nets
+    threads: int | None = None  # torch.set_num_threads; None: torch's default
+    seed: int = 0
+
+
+def synthetic_dataset(obs_dim: int, device: torch.device) -> SimpleNamespace:
+    """Random observations in EPISODES episodes, with ``rows`` and ``episode_end`` like an
+    ``OfflineDataset`` (what ``attach_dataset`` reads)."""
+    g = torch.Generator(device=device).manual_seed(0)
+    n_rows = EPISODES * EPISODE_ROWS
+    row = torch.arange(n_rows, device=device)
+    step = row % EPISODE_ROWS
+    rows = row[(step != 0) & (step != EPISODE_ROWS - 1)]
+    return SimpleNamespace(
+        observations=torch.randn(n_rows, obs_dim, generator=g, device=device),
+        rows=rows,
+        episode_end=(rows // EPISODE_ROWS) * EPISODE_ROWS + EPISODE_ROWS - 1)
+
+
+def synthetic_batches(data: SimpleNamespace, action_dim: int, batch_size: int,
+                      device: torch.device) -> list[Batch]:
+    g = torch.Generator(device=device).manual_seed(1)
+    batches = []
+    for _ in range(N_BATCHES):
+        row = data.rows[torch.randint(len(data.rows), (batch_size,), generator=g, device=device)]
+        batches.append(Batch(
+            obs=data.observations[row - 1],
+            action=torch.rand(batch_size, action_dim, generator=g, device=device) * 2 - 1,
+            next_obs=data.observations[row],
+            next_action=torch.rand(batch_size, action_dim, generator=g, device=device) * 2 - 1,
+            index=row))
+    return batches
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def peak_memory_mib(device: torch.device) -> tuple[float, str]:
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20, "cuda_max_memory_allocated"
+    # Linux reports ru_maxrss in KiB
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "cpu_peak_rss_process"
+
+
+def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
+              device: torch.device) -> dict[str, Any]:
+    from zsrl_bench.evaluate import evaluate
+
+    tasks = get_domain(DOMAIN).spec.tasks
+    g = torch.Generator().manual_seed(seed)
+    z_by_task = {t: sqrt_d_normalize(torch.randn(z_dim, generator=g)).to(device) for t in tasks}
+    out: dict[str, Any] = {"tasks": list(tasks), "episodes_per_task": episodes}
+    for key, one_at_a_time in (("batched_s", False), ("one_at_a_time_s", True)):
+        began = time.perf_counter()
+        evaluate(agent, DOMAIN, z_by_task, episodes, seed, 0, device, one_at_a_time=one_at_a_time)
+        _sync(device)
+        out[key] = round(time.perf_counter() - began, 2)
+    out["speedup"] = round(out["one_at_a_time_s"] / max(out["batched_s"], 1e-9), 2)
+    return out
+
+
+def bench(cfg: SpeedConfig) -> dict[str, Any]:
+    """Updates/s, peak memory and (optionally) evaluation time of ``cfg.algorithm``."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = torch.device(cfg.device)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    spec = get_domain(DOMAIN).spec
+    algo_cfg = algorithm_config(TrainConfig(algorithm=cfg.algorithm, domain=DOMAIN,
+                                            preset=cfg.preset,
+                                            agent={"batch_size": cfg.batch_size}))
+    agent = registry.get(cfg.algorithm).agent_cls(algo_cfg, spec.obs_dim, spec.action_dim,
+                                                  device, cfg.seed)
+    data = synthetic_dataset(spec.obs_dim, device)
+    agent.attach_dataset(data)
+    batches = synthetic_batches(data, spec.action_dim, cfg.batch_size, device)
+    for step in range(cfg.warmup):
+        agent.update(batches[step % N_BATCHES], step)
+    _sync(device)
+    began = time.perf_counter()
+    for step in range(cfg.steps):
+        metrics = agent.update(batches[step % N_BATCHES], cfg.warmup + step)
+    _sync(device)
+    elapsed = time.perf_counter() - began
+    finite = all(bool(torch.isfinite(v)) for v in metrics.values())
+    memory, memory_kind = peak_memory_mib(device)
+    result: dict[str, Any] = {
+        "algorithm": cfg.algorithm, "device": str(device), "batch_size": cfg.batch_size,
+        "preset": cfg.preset, "steps": cfg.steps, "updates_per_s": round(cfg.steps / elapsed, 3),
+        "seconds_per_update": round(elapsed / cfg.steps, 4),
+        "peak_memory_mib": round(memory, 1), "memory_kind": memory_kind,
+        "parameters": sum(p.numel() for p in agent.model.parameters()),
+        "metrics_finite": finite, "torch": torch.__version__, "threads": torch.get_num_threads(),
+        "machine": platform.processor() or platform.machine(),
+    }
+    if device.type == "cuda":
+        result["gpu"] = torch.cuda.get_device_name(device)
+    if cfg.eval:
+        result["eval"] = time_eval(agent, algo_cfg.z_dim, cfg.eval_episodes, cfg.seed, device)
+    return result
+
+
+def main(argv: list[str]) -> int:
+    cfg = parse(SpeedConfig, argv)
+    if cfg.algorithm is not None:
+        print(json.dumps(bench(cfg)), flush=True)
+        return 0
+    others = [a for a in argv if not a.startswith("algorithm=")]
+    code = 0
+    for name in registry.names():
+        done = subprocess.run([sys.executable, __file__, f"algorithm={name}", *others])
+        code = code or done.returncode
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,134 @@
+"""Agent-API checks shared by the per-method tests (tiny configs, CPU, a few updates each)."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from zsrl_bench.agent import Agent
+from zsrl_bench.batch import Batch
+
+OBS_DIM, ACTION_DIM = 5, 2
+EPISODE = 16  # episode length of the fake dataset behind :func:`fake_dataset`
+
+
+@pytest.fixture
+def one_thread():
+    """Run a test on one intra-op thread, then restore the setting.
+
+    Tiny nets gain nothing from threads, and on a busy machine OpenMP's spinning threads cost
+    several times the work; one thread also fixes the float summation order of the results.
+    Use with ``pytestmark = pytest.mark.usefixtures("one_thread")`` after importing it.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def fake_dataset(n_rows: int = 64, seed: int = 0) -> SimpleNamespace:
+    """What ``attach_dataset`` reads: observations [R, o], rows [T], episode_end [T].
+
+    Episodes of EPISODE rows; rows are every row but each episode's first (a start state is no
+    next state), as in an ``OfflineDataset``.
+    """
+    g = torch.Generator().manual_seed(seed)
+    observations = torch.randn(n_rows, OBS_DIM, generator=g)
+    row = torch.arange(n_rows)
+    rows = row[row % EPISODE != 0]
+    return SimpleNamespace(observations=observations, rows=rows,
+                           episode_end=(rows // EPISODE) * EPISODE + EPISODE - 1)
+
+
+def make_batch(n: int = 32, seed: int = 0, dataset: SimpleNamespace | None = None) -> Batch:
+    """n transitions of ``dataset`` (default :func:`fake_dataset`), s = row - 1, s' = row."""
+    dataset = dataset or fake_dataset()
+    g = torch.Generator().manual_seed(seed)
+    row = dataset.rows[torch.randint(len(dataset.rows), (n,), generator=g)]
+    return Batch(obs=dataset.observations[row - 1],
+                 action=torch.rand(n, ACTION_DIM, generator=g) * 2 - 1,
+                 next_obs=dataset.observations[row],
+                 next_action=torch.rand(n, ACTION_DIM, generator=g) * 2 - 1,
+                 index=row)
+
+
+def roundtrip(state: dict) -> dict:
+    """A deep, serialised copy, as a checkpoint on disk would be."""
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    buf.seek(0)
+    return torch.load(buf, weights_only=False)
+
+
+def tensors_of(state: object) -> list[torch.Tensor]:
+    """Every tensor in a (nested) state dict, in a fixed order."""
+    if isinstance(state, torch.Tensor):
+        return [state]
+    if isinstance(state, dict):
+        return [t for key in sorted(state, key=str) for t in tensors_of(state[key])]
+    if isinstance(state, list | tuple):
+        return [t for item in state for t in tensors_of(item)]
+    return []
+
+
+def new_agent(factory: Callable[[int], Agent], seed: int) -> Agent:
+    agent = factory(seed)
+    agent.attach_dataset(fake_dataset())
+    return agent
+
+
+def check_update(agent: Agent, batch: Batch, nets: list[torch.nn.Module],
+                 expected_metrics: set[str]) -> dict[str, torch.Tensor]:
+    """One update changes every parameter of ``nets``; metrics are finite, detached, 0-dim."""
+    before = [p.detach().clone() for net in nets for p in net.parameters()]
+    metrics = agent.update(batch, step=0)
+    after = [p.detach() for net in nets for p in net.parameters()]
+    unchanged = [i for i, (a, b) in enumerate(zip(before, after, strict=True)) if torch.equal(a, b)]
+    assert not unchanged, f"parameters {unchanged} did not change"
+    assert expected_metrics <= set(metrics), expected_metrics - set(metrics)
+    for name, value in metrics.items():
+        assert isinstance(value, torch.Tensor) and value.dim() == 0, name
+        assert not value.requires_grad and torch.isfinite(value), name
+    return metrics
+
+
+def check_same_seed_bit_identical(factory: Callable[[int], Agent], batch: Batch) -> None:
+    """Two agents with one seed are bit-identical after 3 updates; another seed differs."""
+    agents = [new_agent(factory, 7) for _ in range(2)]
+    metrics = [[a.update(batch, step) for step in range(3)] for a in agents]
+    for p, q in zip(tensors_of(agents[0].state_dict()), tensors_of(agents[1].state_dict()),
+                    strict=True):
+        assert torch.equal(p, q)
+    assert all(torch.equal(metrics[0][-1][k], metrics[1][-1][k]) for k in metrics[0][-1])
+    other = tensors_of(new_agent(factory, 8).model.state_dict())
+    assert not all(torch.equal(p, q) for p, q in
+                   zip(other, tensors_of(agents[0].model.state_dict()), strict=True))
+
+
+def check_save_load(factory: Callable[[int], Agent], batch: Batch) -> None:
+    """save -> load gives identical actions and an identical next update."""
+    agent = new_agent(factory, 1)
+    for step in range(2):
+        agent.update(batch, step)
+    restored = new_agent(factory, 99)
+    restored.load_state_dict(roundtrip(agent.state_dict()))
+    z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
+    z = z.expand(len(batch), -1)
+    assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
+    m1, m2 = agent.update(batch, 2), restored.update(batch, 2)
+    assert all(torch.equal(m1[k], m2[k]) for k in m1)
+    for p, q in zip(tensors_of(agent.state_dict()), tensors_of(restored.state_dict()),
+                    strict=True):
+        assert torch.equal(p, q)
+
+
+def check_init_keeps_global_rng(factory: Callable[[int], Agent]) -> None:
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    factory(0)
+    assert torch.equal(torch.rand(3), expected)
