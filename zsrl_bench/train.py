@@ -242,7 +242,8 @@ class Trainer:
                    file=sys.stderr, mininterval=1.0, dynamic_ncols=True)
         self._step = start
         pending: list[dict[str, Any]] = []
-        tick = time.perf_counter()
+        # updates/s covers update steps only: the clock restarts after evaluations/checkpoints
+        tick, since = time.perf_counter(), start
         for step in range(start + 1, cfg.steps + 1):
             self._step = step
             metrics = self.agent.update(self.dataset.sample(self.batch_size, self.generator), step)
@@ -253,8 +254,8 @@ class Trainer:
                 if bad:
                     raise FloatingPointError(f"non-finite {', '.join(bad)} at step {step}")
                 elapsed = time.perf_counter() - tick
-                row["updates_per_s"] = cfg.log_every / elapsed if elapsed > 0 else float("nan")
-                tick = time.perf_counter()
+                row["updates_per_s"] = (step - since) / elapsed if elapsed > 0 else float("nan")
+                tick, since = time.perf_counter(), step
                 pending.append(row)
             if step % cfg.eval_every == 0 or step == cfg.steps:
                 self.record.append_rows(self.record.train_path, pending)
@@ -266,6 +267,8 @@ class Trainer:
                 pending = []
                 self._save_checkpoint(step)
                 self.record.update_meta(step=step)
+            if step % cfg.eval_every == 0 or step % checkpoint_every == 0:
+                tick, since = time.perf_counter(), step
         bar.close()
         return cfg.steps
 
