@@ -76,27 +76,6 @@ class HILPConfig(SFConfig):
     feature_type: str = "state"  # cumulant: "state" phi~(s') or "diff" phi~(s') - phi~(s)
     feature_mean_momentum: float = 0.995  # running mean <- m * mean + (1 - m) * mean_i phi_1(s_i)
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        # small nets for demos and laptop runs; same losses and rates
-        "demo": {
-            "psi_preprocessor_dims": (256, 128),
-            "psi_hidden_dim": 256,
-            "phi_hidden_dim": 128,
-            "actor_preprocessor_dims": (256, 128),
-            "actor_hidden_dim": 256,
-            "batch_size": 256,
-        },
-        # smallest nets, for smoke tests of the trainer and CLI on CPU
-        "tiny": {
-            "z_dim": 8,
-            "psi_preprocessor_dims": (32, 16),
-            "psi_hidden_dim": 32,
-            "phi_hidden_dim": 32,
-            "actor_preprocessor_dims": (32, 16),
-            "actor_hidden_dim": 32,
-            "batch_size": 32,
-        },
-    }
     DOMAIN_DEFAULTS: ClassVar[dict[str, dict[str, Any]]] = {
         "walker": {"hilp_gamma": 0.96, "q_loss": False},
         "quadruped": {"hilp_gamma": 0.98, "q_loss": True},
@@ -226,11 +205,4 @@ class HILPAgent(SFAgentBase):
         m = self.cfg.feature_mean_momentum
         mean.mul_(m).add_(self._phi1_obs_mean, alpha=1.0 - m)
 
-    def state_dict(self) -> dict[str, Any]:
-        state = super().state_dict()
-        state["target_phi"] = self.target_phi.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self.target_phi.load_state_dict(state["target_phi"])
+    state_attributes = (*SFAgentBase.state_attributes, "target_phi")

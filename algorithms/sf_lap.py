@@ -13,7 +13,6 @@ lstsq(phi(s'), r), sqrt(d)-normalised. Formulas and deviations: ``docs/methods/s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
 
 import torch
 
@@ -47,27 +46,6 @@ class SFLAPConfig(SFConfig):
     # squared norm of the written objective
     lap_loss_per_dim: bool = True
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        # small nets for demos and laptop runs; same losses and rates
-        "demo": {
-            "psi_preprocessor_dims": (256, 128),
-            "psi_hidden_dim": 256,
-            "phi_hidden_dim": 128,
-            "actor_preprocessor_dims": (256, 128),
-            "actor_hidden_dim": 256,
-            "batch_size": 256,
-        },
-        # smallest nets, for smoke tests of the trainer and CLI on CPU
-        "tiny": {
-            "z_dim": 8,
-            "psi_preprocessor_dims": (32, 16),
-            "psi_hidden_dim": 32,
-            "phi_hidden_dim": 32,
-            "actor_preprocessor_dims": (32, 16),
-            "actor_hidden_dim": 32,
-            "batch_size": 32,
-        },
-    }
 
 
 class SFLAPModel(SFModel):

@@ -73,9 +73,21 @@ class Agent:
         """
         return None
 
+    #: names of attributes with a ``state_dict`` (modules, targets, optimizers, schedulers) that
+    #: together with ``self.generator`` (when present) make up the agent's whole training state
+    state_attributes: tuple[str, ...] = ()
+
     def state_dict(self) -> dict[str, Any]:
-        """All training state: networks, targets, optimizers, RNG-dependent buffers."""
-        raise NotImplementedError
+        """All training state: every ``state_attributes`` entry and the generator's state."""
+        state = {name: getattr(self, name).state_dict() for name in self.state_attributes}
+        generator = getattr(self, "generator", None)
+        if generator is not None:
+            state["generator"] = generator.get_state()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        raise NotImplementedError
+        for name in self.state_attributes:
+            getattr(self, name).load_state_dict(state[name])
+        if "generator" in state:
+            # generator states are CPU byte tensors, whatever map_location moved them to
+            self.generator.set_state(state["generator"].to("cpu", torch.uint8))

@@ -286,23 +286,8 @@ class FBAgentBase(Agent):
         return {"M": self.model.m_values(start_obs, start_action, future_obs, z_start).reshape(-1),
                 "Q": self.model.q_values(state_obs, z_state)}
 
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "target_forward": self.target_forward.state_dict(),
-            "target_backward": self.target_backward.state_dict(),
-            "fb_optimizer": self.fb_optimizer.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.model.load_state_dict(state["model"])
-        self.target_forward.load_state_dict(state["target_forward"])
-        self.target_backward.load_state_dict(state["target_backward"])
-        self.fb_optimizer.load_state_dict(state["fb_optimizer"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.generator.set_state(state["generator"].to("cpu", torch.uint8))
+    state_attributes = ("model", "target_forward", "target_backward", "fb_optimizer",
+                        "actor_optimizer")
 
 
 # ---------------------------------------------------------------- conservative FB (VCFB, MCFB)
@@ -399,14 +384,12 @@ class ConservativeFBAgent(FBAgentBase):
         metrics["alpha"] = alpha
         return alpha * penalty, metrics
 
+    state_attributes = (*FBAgentBase.state_attributes, "alpha_optimizer")
+
     def state_dict(self) -> dict[str, Any]:
-        state = super().state_dict()
-        state["log_alpha"] = self.log_alpha.detach().clone()
-        state["alpha_optimizer"] = self.alpha_optimizer.state_dict()
-        return state
+        return {**super().state_dict(), "log_alpha": self.log_alpha.detach().clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
-        self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])

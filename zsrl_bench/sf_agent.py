@@ -110,6 +110,28 @@ class SFConfig:
     q_loss: bool = True  # psi loss on Q = psi^T z only (True) or on every feature dim (False)
     grad_clamp: float = 1.0  # element-wise gradient clamp to +-value (0 disables)
 
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        # small nets for demos and laptop runs; same losses and rates
+        "demo": {
+            "psi_preprocessor_dims": (256, 128),
+            "psi_hidden_dim": 256,
+            "phi_hidden_dim": 128,
+            "actor_preprocessor_dims": (256, 128),
+            "actor_hidden_dim": 256,
+            "batch_size": 256,
+        },
+        # smallest nets, for smoke tests of the trainer and CLI on CPU
+        "tiny": {
+            "z_dim": 8,
+            "psi_preprocessor_dims": (32, 16),
+            "psi_hidden_dim": 32,
+            "phi_hidden_dim": 32,
+            "actor_preprocessor_dims": (32, 16),
+            "actor_hidden_dim": 32,
+            "batch_size": 32,
+        },
+    }
+
 
 class SFModel(nn.Module):
     """Inference-only SF model: ``features`` phi, ``successor_net`` psi, ``actor`` pi.
@@ -316,20 +338,5 @@ class SFAgentBase(Agent):
 
     # ------------------------------------------------------------ checkpoints
 
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "target_successor": self.target_successor.state_dict(),
-            "psi_optimizer": self.psi_optimizer.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "feature_optimizer": self.feature_optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.model.load_state_dict(state["model"])
-        self.target_successor.load_state_dict(state["target_successor"])
-        self.psi_optimizer.load_state_dict(state["psi_optimizer"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.feature_optimizer.load_state_dict(state["feature_optimizer"])
-        self.generator.set_state(state["generator"].to("cpu", torch.uint8))
+    state_attributes = ("model", "target_successor", "psi_optimizer", "actor_optimizer",
+                        "feature_optimizer")
