@@ -1,0 +1,727 @@
+"""BREEZE: behavior-regularized zero-shot RL with expressivity enhancement (Zheng et al. 2025).
+
+FB representations learned in-sample: an expectile value V(s, z) replaces the policy's bootstrap
+in a regularised F loss (F-reg), the policy is a task-conditioned diffusion model trained by
+advantage-weighted regression, the next actions of the FB target mix dataset actions with the best
+of K_train policy samples, and F and B are attention networks. One readable file: config, model,
+agent; the building blocks are shared (``zsrl_bench.diffusion``, ``zsrl_bench.attention_nets``,
+``zsrl_bench.fb_losses``, ``zsrl_bench.networks``) and the per-domain tables are data
+(``zsrl_bench.breeze_hparams``). Formulas and paper-vs-code choices: ``docs/methods/breeze.md``.
+
+Every network sees standardised inputs: s_n = (s - mu_s)/(sigma_s + 1e-5), a_n likewise; actions
+leave :meth:`BreezeModel.act` de-normalised and clipped to [-1, 1].
+
+Shape letters: N = batch, k = F heads, K = candidates per state, o = obs dim, a = action dim,
+d = z dim.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+from torch.optim.lr_scheduler import CosineAnnealingWarmRestarts
+from torch.profiler import record_function
+
+from zsrl_bench import fb_losses
+from zsrl_bench.agent import Agent
+from zsrl_bench.attention_nets import AttentionForwardNet, TransformerBackwardNet
+from zsrl_bench.batch import Batch
+from zsrl_bench.breeze_hparams import breeze_hparams
+from zsrl_bench.diffusion import DiffusionPolicy
+from zsrl_bench.networks import (
+    BackwardNet,
+    ForwardNet,
+    mlp,
+    orthogonal_init_,
+    polyak_update_,
+    sqrt_d_normalize,
+)
+from zsrl_bench.registry import register
+
+STD_EPS = 1e-5  # (x - mu) / (sigma + STD_EPS)
+POLICIES = ("diffusion", "gaussian")
+
+
+@dataclass
+class BreezeConfig:
+    """BREEZE hyperparameters. Defaults: the paper's general table and its Walker-RND full row.
+
+    The seven per-domain fields (``k_train`` .. ``alpha``) are set per run by :meth:`for_run` from
+    the paper's tables; presets and ``agent.<field>=`` overrides come after it.
+    """
+
+    z_dim: int = 50  # dimension d of z and of the F / B outputs
+    gamma: float = 0.98  # discount of the successor measure
+    batch_size: int = 512  # transitions per update (read by the trainer)
+    # --- per-domain (table:hyp_domain_full / table:hyp_domain_small) ---
+    k_train: int = 9  # diffusion candidates per next state for the FB target's a'
+    rho_a: float = 0.1  # probability that a' is the dataset next action instead
+    k_eval: int = 64  # candidates per state when acting; the best by min_k F_k^T z is taken
+    expectile: float = 0.99  # expectile tau of the V loss
+    omega_q: float = 0.001  # weight of the F-reg loss
+    diffusion_steps: int = 5  # diffusion steps T
+    alpha: float = 0.05  # inverse temperature of the advantage weights exp(alpha * (Q - V))
+    # --- general ---
+    ortho_coef: float = 10.0  # weight of the orthonormality loss on B
+    z_mix_ratio: float = 0.5  # prob. a training z is sqrt(d)*normalize(B(s_perm)) instead
+    target_tau: float = 0.01  # Polyak rate of the target F and B, every update
+    policy_ema: float = 0.001  # EMA rate of the acting (target) policy, every update
+    weight_clip: float = 100.0  # upper clip of the advantage weights
+    # clip policy samples to the action box [-1, 1] (in standardised units) after every denoising
+    # step, as IDQL's sampler; False: no clipping, as the official code
+    clip_samples: bool = True
+    freg_detach_b: bool = False  # detach B in F-reg's implicit reward (official code: False)
+    standardize: bool = True  # standardise states and actions with the dataset statistics
+    # --- ablations (table:component_abl) ---
+    fb_enhancement: bool = True  # attention F and transformer B; False: FB's MLP F and B
+    policy: str = "diffusion"  # diffusion | gaussian (Gaussian policy, same weighted regression)
+    # --- attention F ---
+    f_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # phi(s,a), phi(s,z); last = token
+    f_blocks: int = 2  # self-attention blocks
+    f_ff_dim: int = 2048  # inner width of each block's feed-forward
+    f_head_hidden_dim: int = 256  # hidden width of each (linear) output head
+    f_dropout: float = 0.1  # dropout in the blocks
+    f_heads: int = 2  # number of F heads; targets, V targets and selection use their minimum
+    # --- transformer B ---
+    b_d_model: int = 256  # token width
+    b_heads: int = 8  # attention heads
+    b_encoder_layers: int = 2  # encoder layers
+    b_decoder_layers: int = 2  # decoder layers
+    b_ff_dim: int = 2048  # feed-forward width
+    b_dropout: float = 0.1  # dropout
+    # --- MLP F and B (fb_enhancement=False: FB's networks) ---
+    mlp_f_hidden_dim: int = 1024  # hidden width of each MLP F head (preprocessors as above)
+    mlp_b_hidden_dim: int = 256  # hidden width of the MLP B
+    mlp_b_hidden_layers: int = 2  # hidden layers of the MLP B
+    # --- V(s, z) ---
+    v_hidden_dims: tuple[int, ...] = (512, 512)  # Linear-LN-Tanh, then Linear-ReLU
+    # --- policy ---
+    policy_hidden_dim: int = 1024  # residual width of the noise predictor (Gaussian: MLP width)
+    policy_blocks: int = 3  # residual blocks
+    policy_ff_mult: int = 4  # inner width = hidden * mult in each block (IDQL)
+    policy_dropout: float = 0.1  # dropout at the start of each block
+    time_dim: int = 64  # learned Fourier time features
+    time_hidden_dim: int = 128  # width of the time MLP
+    gaussian_hidden_layers: int = 3  # hidden layers of the Gaussian policy's MLP
+    # --- optimisation (AdamW everywhere, as the official code) ---
+    lr_f: float = 1e-4  # learning rate of F
+    lr_b: float = 1e-4  # learning rate of B
+    fb_weight_decay: float = 0.03  # AdamW weight decay of F and B
+    fb_betas: tuple[float, ...] = (0.9, 0.99)  # AdamW betas of F and B
+    lr_schedule: bool = True  # cosine annealing with warm restarts on F/B, stepped every update
+    lr_restart_period: int = 5  # T_0, in updates
+    lr_restart_mult: int = 2  # T_mult
+    lr_min: float = 1e-5  # eta_min
+    lr_value: float = 3e-4  # learning rate of V
+    value_weight_decay: float = 0.03  # AdamW weight decay of V
+    value_betas: tuple[float, ...] = (0.9, 0.99)  # AdamW betas of V
+    lr_actor: float = 1e-4  # learning rate of the policy
+    actor_weight_decay: float = 0.01  # AdamW weight decay of the policy (torch default)
+    actor_betas: tuple[float, ...] = (0.9, 0.999)  # AdamW betas of the policy (torch default)
+    grad_clamp: float = 1.0  # element-wise gradient clamp of F/B and the policy (0 disables)
+    # --- implementation ---
+    # keep dropout on in the no-grad passes of an update (targets, candidate scoring, z mix,
+    # advantage weights, next-action sampling), as the official code, which never calls eval();
+    # False runs those passes in eval mode
+    no_grad_dropout: bool = False
+    compile: bool = False  # torch.compile F, B, V and the policy networks
+    max_sample_rows: int = 16384  # act/diagnostics sample at most this many rows per call
+    diag_k: int = 0  # candidates for the Q diagnostic's action (0: k_eval, as act)
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        # small nets for demos and laptop runs; same losses and rates; fewer candidates
+        "demo": {
+            "f_preprocessor_dims": (256, 256, 128),
+            "f_ff_dim": 512,
+            "f_head_hidden_dim": 128,
+            "b_d_model": 64,
+            "b_heads": 4,
+            "b_ff_dim": 256,
+            "mlp_f_hidden_dim": 256,
+            "mlp_b_hidden_dim": 128,
+            "v_hidden_dims": (256, 256),
+            "policy_hidden_dim": 256,
+            "batch_size": 256,
+            "diffusion_steps": 5,
+            "k_train": 2,
+            "k_eval": 8,
+        },
+        # smallest nets, for smoke tests of the trainer and CLI on CPU
+        "tiny": {
+            "z_dim": 8,
+            "f_preprocessor_dims": (32, 32),
+            "f_ff_dim": 32,
+            "f_head_hidden_dim": 32,
+            "b_d_model": 32,
+            "b_heads": 4,
+            "b_encoder_layers": 1,
+            "b_decoder_layers": 1,
+            "b_ff_dim": 32,
+            "mlp_f_hidden_dim": 32,
+            "mlp_b_hidden_dim": 32,
+            "v_hidden_dims": (32, 32),
+            "policy_hidden_dim": 32,
+            "policy_blocks": 2,
+            "policy_ff_mult": 1,
+            "time_dim": 8,
+            "time_hidden_dim": 16,
+            "gaussian_hidden_layers": 2,
+            "batch_size": 32,
+            "diffusion_steps": 3,
+            "k_train": 4,
+            "k_eval": 4,
+        },
+    }
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICIES:
+            raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}")
+        if self.k_train < 1 or self.k_eval < 1 or self.diffusion_steps < 1:
+            raise ValueError("k_train, k_eval and diffusion_steps must be >= 1")
+        if not 0.0 <= self.rho_a <= 1.0:
+            raise ValueError(f"rho_a must be in [0, 1], got {self.rho_a}")
+
+    @classmethod
+    def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
+        """Per-run defaults: the paper's per-domain row for (domain, dataset, regime)."""
+        return breeze_hparams(domain, dataset, regime)
+
+
+# ---------------------------------------------------------------- pure loss pieces
+
+
+def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
+    """IQL's L2^tau: mean |tau - 1(u < 0)| u^2 of u = target - V: [N] -> scalar."""
+    weight = torch.where(diff < 0, 1.0 - expectile, expectile)
+    return (weight * diff.pow(2)).mean()
+
+
+def freg_target(backward: torch.Tensor, z: torch.Tensor, next_v: torch.Tensor,
+                gamma: float) -> torch.Tensor:
+    """F-reg target B(s')^T Cov^-1 z + gamma V(s', z): B [N, d], z [N, d], V [N] -> [N]."""
+    return fb_losses.implicit_reward(backward, z) + gamma * next_v
+
+
+def advantage_weights(q: torch.Tensor, v: torch.Tensor, alpha: float,
+                      clip: float) -> torch.Tensor:
+    """min(exp(alpha (Q - V)), clip): [N], [N] -> [N] (no gradient)."""
+    return torch.exp(alpha * (q - v)).clamp(max=clip).detach()
+
+
+def rejection_sample(sample: Callable[[torch.Tensor, torch.Tensor, torch.Generator | None],
+                                      torch.Tensor],
+                     q_value: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor],
+                     obs: torch.Tensor, z: torch.Tensor, k: int,
+                     generator: torch.Generator | None) -> torch.Tensor:
+    """The best of k policy samples per state by Q, as one batched call of N*k rows.
+
+    sample(obs [M, o], z [M, d], generator) -> actions [M, a]; q_value(obs, action, z) -> [M].
+    obs [N, o], z [N, d] -> [N, a]: argmax_j q(s, a_j, z) over a_1..a_k ~ pi(s, z). k = 1 returns
+    the single sample without scoring it.
+    """
+    n = obs.shape[0]
+    rep_obs = obs.repeat_interleave(k, dim=0)  # N*K x o, the K copies of a state adjacent
+    rep_z = z.repeat_interleave(k, dim=0)  # N*K x d
+    candidates = sample(rep_obs, rep_z, generator)  # N*K x a
+    if k == 1:
+        return candidates
+    q = q_value(rep_obs, candidates, rep_z).view(n, k)  # N x K
+    best = q.argmax(dim=1)  # N
+    return candidates.view(n, k, -1)[torch.arange(n, device=obs.device), best]
+
+
+# ---------------------------------------------------------------- networks
+
+
+class GaussianPolicy(nn.Module):
+    """The ``policy=gaussian`` ablation: pi(a | s, z) = N(mu, diag sigma^2) on standardised actions.
+
+    mu, log sigma = MLP([s, z]) (ReLU; log sigma clamped to [-5, 2]). Trained by the same weighted
+    regression as the diffusion policy, with the log-likelihood: -mean_b w_b log pi(a_b | s_b, z_b).
+    Same ``loss`` / ``sample`` calls as :class:`zsrl_bench.diffusion.DiffusionPolicy`.
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int,
+                 hidden_layers: int) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + z_dim, [hidden_dim] * hidden_layers, 2 * action_dim)
+
+    def _mean_log_std(self, obs: torch.Tensor, z: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = self.net(torch.cat([obs, z], dim=-1)).chunk(2, dim=-1)  # B x a each
+        return mean, log_std.clamp(-5.0, 2.0)
+
+    def loss(self, action: torch.Tensor, obs: torch.Tensor, z: torch.Tensor,
+             weights: torch.Tensor | None = None,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        mean, log_std = self._mean_log_std(obs, z)
+        log_prob = (-0.5 * ((action - mean) * torch.exp(-log_std)).pow(2) - log_std
+                    - 0.5 * math.log(2 * math.pi)).sum(-1)  # B
+        if weights is not None:
+            log_prob = log_prob * weights.detach()
+        return -log_prob.mean()
+
+    def sample(self, obs: torch.Tensor, z: torch.Tensor,
+               generator: torch.Generator | None = None,
+               bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        mean, log_std = self._mean_log_std(obs, z)
+        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        action = mean + torch.exp(log_std) * eps
+        if bounds is not None:
+            action = torch.maximum(torch.minimum(action, bounds[1]), bounds[0])
+        return action
+
+    def compile_networks(self) -> None:
+        self.net.compile()
+
+
+def build_forward(cfg: BreezeConfig, obs_dim: int, action_dim: int) -> nn.Module:
+    """F(s, a, z) -> [k, N, d]: attention F, or FB's MLP F for ``fb_enhancement=False``."""
+    if cfg.fb_enhancement:
+        return AttentionForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.f_preprocessor_dims,
+                                   cfg.f_blocks, cfg.f_ff_dim, cfg.f_head_hidden_dim, cfg.f_heads,
+                                   cfg.f_dropout)
+    return ForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.mlp_f_hidden_dim,
+                      cfg.f_preprocessor_dims, cfg.f_heads)
+
+
+def build_backward(cfg: BreezeConfig, obs_dim: int) -> nn.Module:
+    """B(s) -> [N, d], sqrt(d)-normalised: transformer B, or FB's MLP B."""
+    if cfg.fb_enhancement:
+        return TransformerBackwardNet(obs_dim, cfg.z_dim, cfg.b_d_model, cfg.b_heads,
+                                      cfg.b_encoder_layers, cfg.b_decoder_layers, cfg.b_ff_dim,
+                                      cfg.b_dropout)
+    return BackwardNet(obs_dim, cfg.z_dim, cfg.mlp_b_hidden_dim, cfg.mlp_b_hidden_layers)
+
+
+def build_policy(cfg: BreezeConfig, obs_dim: int, action_dim: int) -> nn.Module:
+    if cfg.policy == "gaussian":
+        return GaussianPolicy(obs_dim, action_dim, cfg.z_dim, cfg.policy_hidden_dim,
+                              cfg.gaussian_hidden_layers)
+    return DiffusionPolicy(obs_dim, action_dim, cfg.z_dim, cfg.diffusion_steps,
+                           cfg.policy_hidden_dim, cfg.policy_blocks, cfg.policy_ff_mult,
+                           cfg.policy_dropout, cfg.time_dim, cfg.time_hidden_dim)
+
+
+class BreezeModel(nn.Module):
+    """Inference-only BREEZE: F, B, the acting (EMA) policy and the standardisation statistics.
+
+    Networks take standardised states and actions; :meth:`act` and the inference methods take raw
+    ones. Built in eval mode (no dropout): the agent switches to training mode inside ``update``.
+    """
+
+    def __init__(self, cfg: BreezeConfig, obs_dim: int, action_dim: int) -> None:
+        super().__init__()
+        self.z_dim, self.k_eval, self.max_sample_rows = cfg.z_dim, cfg.k_eval, cfg.max_sample_rows
+        self.clip_samples = cfg.clip_samples
+        self.forward_net = build_forward(cfg, obs_dim, action_dim)
+        self.backward_net = build_backward(cfg, obs_dim)
+        self.policy = build_policy(cfg, obs_dim, action_dim)  # the EMA target policy
+        # (x - shift) / scale with shift = mu, scale = sigma + 1e-5 (identity until stats are set)
+        self.register_buffer("obs_shift", torch.zeros(obs_dim))
+        self.register_buffer("obs_scale", torch.ones(obs_dim))
+        self.register_buffer("action_shift", torch.zeros(action_dim))
+        self.register_buffer("action_scale", torch.ones(action_dim))
+        self.eval()
+
+    def normalize_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.obs_shift) / self.obs_scale
+
+    def normalize_action(self, action: torch.Tensor) -> torch.Tensor:
+        return (action - self.action_shift) / self.action_scale
+
+    def denormalize_action(self, action: torch.Tensor) -> torch.Tensor:
+        """Standardised [B, a] -> environment actions [B, a] clipped to [-1, 1]."""
+        return (action * self.action_scale + self.action_shift).clamp(-1.0, 1.0)
+
+    def action_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The action box [-1, 1]^a in standardised units: (low [a], high [a])."""
+        return ((-1.0 - self.action_shift) / self.action_scale,
+                (1.0 - self.action_shift) / self.action_scale)
+
+    def sample_policy(self, obs: torch.Tensor, z: torch.Tensor,
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+        """One EMA-policy sample per row (standardised): [N, o], [N, d] -> [N, a]."""
+        bounds = self.action_bounds() if self.clip_samples else None
+        return self.policy.sample(obs, z, generator, bounds)
+
+    def q_value(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """min_k F_k(s, a, z)^T z on standardised inputs: [N, o], [N, a], [N, d] -> [N]."""
+        return fb_losses.q_from_f(self.forward_net(obs, action, z), z).min(0).values
+
+    @torch.no_grad()
+    def select_action(self, obs: torch.Tensor, z: torch.Tensor, k: int,
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+        """Rejection sampling with the EMA policy: standardised obs [N, o], z [N, d] -> [N, a].
+
+        One batched call of N*k rows; larger requests go in chunks of states of at most
+        ``max_sample_rows`` rows.
+        """
+        chunk = max(1, self.max_sample_rows // k)
+        parts = [rejection_sample(self.sample_policy, self.q_value, obs[i:i + chunk],
+                                  z[i:i + chunk], k, generator)
+                 for i in range(0, obs.shape[0], chunk)]
+        return parts[0] if len(parts) == 1 else torch.cat(parts)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, z: torch.Tensor,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        """Best of ``k_eval`` EMA-policy samples by min_k F_k^T z: obs [E, o], z [E, d] -> [E, a]
+        in [-1, 1]."""
+        action = self.select_action(self.normalize_obs(obs), z, self.k_eval, generator)
+        return self.denormalize_action(action)
+
+    @torch.no_grad()
+    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """z = sqrt(d) * normalize(mean_i r_i B(s'_i)): next_obs [n, o], rewards [n] -> [d]."""
+        b = self.backward_net(self.normalize_obs(next_obs))  # n x d
+        return sqrt_d_normalize((rewards.unsqueeze(-1) * b).mean(0))
+
+    @torch.no_grad()
+    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
+        """z = sqrt(d) * normalize(B(g)): goal_obs [o] -> [d]."""
+        return sqrt_d_normalize(self.backward_net(self.normalize_obs(goal_obs).unsqueeze(0))[0])
+
+    @torch.no_grad()
+    def m_values(self, obs: torch.Tensor, action: torch.Tensor, future_obs: torch.Tensor,
+                 z: torch.Tensor) -> torch.Tensor:
+        """min_k F_k(s, a, z)^T B(s+) on raw inputs: [n, o], [n, a], [m, o], z [n, d] -> [n, m]."""
+        f = self.forward_net(self.normalize_obs(obs), self.normalize_action(action), z)
+        b = self.backward_net(self.normalize_obs(future_obs))
+        return fb_losses.m_matrix(f, b).min(0).values
+
+
+@register("breeze", BreezeConfig, "BREEZE: behavior-regularized zero-shot RL (Zheng et al. 2025)")
+class BreezeAgent(Agent):
+    """BREEZE training agent: model, online policy, V, target F and B, AdamW optimizers.
+
+    Randomness: every draw of ``update`` (z, mixes, diffusion noise and steps, candidates) comes
+    from ``self.generator`` and every draw of ``act`` / diagnostics from ``self.act_generator``
+    (so evaluation does not shift training's stream). Dropout draws from the global RNG: ``update``
+    swaps in its own saved global-RNG state and swaps the caller's back afterwards, so the global
+    RNG is untouched and the dropout stream is checkpointed. Networks are initialised from
+    ``seed`` inside ``fork_rng``. Same seed -> bit-identical runs on CPU, across save/load too.
+    """
+
+    def __init__(self, cfg: BreezeConfig, obs_dim: int, action_dim: int,
+                 device: str | torch.device, seed: int) -> None:
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.z_dim = cfg.z_dim
+        cuda = [self.device] if self.device.type == "cuda" else []
+        with torch.random.fork_rng(devices=cuda):
+            torch.manual_seed(seed)
+            model = BreezeModel(cfg, obs_dim, action_dim)
+            value_net = orthogonal_init_(mlp(obs_dim + cfg.z_dim, list(cfg.v_hidden_dims), 1,
+                                             layernorm_tanh_first=True))
+            torch.manual_seed(seed + 2_000_003)
+            self._dropout_state = self._global_rng_state()
+        self.model = model.to(self.device)
+        self.value_net = value_net.to(self.device).eval()
+        self.online_policy = copy.deepcopy(self.model.policy)  # trained; model.policy is its EMA
+        self.model.policy.requires_grad_(False)
+        self.target_forward = copy.deepcopy(self.model.forward_net).requires_grad_(False)
+        self.target_backward = copy.deepcopy(self.model.backward_net).requires_grad_(False)
+        self._build_optimizers()
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.act_generator = torch.Generator(device=self.device).manual_seed(seed + 1_000_003)
+        if cfg.compile:
+            self._compile()
+
+    def _build_optimizers(self) -> None:
+        cfg, m = self.cfg, self.model
+        fast = {"fused": True}  # fused AdamW exists on CPU and CUDA for float32 (torch >= 2.4)
+        self.fb_optimizer = torch.optim.AdamW(
+            [{"params": m.forward_net.parameters(), "lr": cfg.lr_f},
+             {"params": m.backward_net.parameters(), "lr": cfg.lr_b}],
+            weight_decay=cfg.fb_weight_decay, betas=tuple(cfg.fb_betas), **fast)
+        self.fb_scheduler = (CosineAnnealingWarmRestarts(
+            self.fb_optimizer, T_0=cfg.lr_restart_period, T_mult=cfg.lr_restart_mult,
+            eta_min=cfg.lr_min) if cfg.lr_schedule else None)
+        self.value_optimizer = torch.optim.AdamW(
+            self.value_net.parameters(), lr=cfg.lr_value, weight_decay=cfg.value_weight_decay,
+            betas=tuple(cfg.value_betas), **fast)
+        self.policy_optimizer = torch.optim.AdamW(
+            self.online_policy.parameters(), lr=cfg.lr_actor, weight_decay=cfg.actor_weight_decay,
+            betas=tuple(cfg.actor_betas), **fast)
+
+    def _compile(self) -> None:
+        """torch.compile the hot modules in place (state-dict keys unchanged)."""
+        for net in (self.model.forward_net, self.model.backward_net, self.target_forward,
+                    self.target_backward, self.value_net):
+            net.compile()
+        self.model.policy.compile_networks()
+        self.online_policy.compile_networks()
+
+    # ------------------------------------------------------------ RNG and train/eval modes
+
+    def _global_rng_state(self) -> torch.Tensor:
+        if self.device.type == "cuda":
+            return torch.cuda.get_rng_state(self.device)
+        return torch.get_rng_state()
+
+    def _set_global_rng_state(self, state: torch.Tensor) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.set_rng_state(state, self.device)
+        else:
+            torch.set_rng_state(state)
+
+    @contextmanager
+    def _dropout_rng(self) -> Iterator[None]:
+        """Run with this agent's own global-RNG state (what dropout draws from), then restore."""
+        caller = self._global_rng_state()
+        self._set_global_rng_state(self._dropout_state)
+        try:
+            yield
+        finally:
+            self._dropout_state = self._global_rng_state()
+            self._set_global_rng_state(caller)
+
+    def _trained(self) -> list[nn.Module]:
+        return [self.model.forward_net, self.model.backward_net, self.value_net,
+                self.online_policy]
+
+    def _frozen(self) -> list[nn.Module]:
+        return [self.target_forward, self.target_backward, self.model.policy]
+
+    @contextmanager
+    def _training_mode(self) -> Iterator[None]:
+        """Trained nets in train mode; targets and EMA policy too only with ``no_grad_dropout``."""
+        for net in self._trained():
+            net.train()
+        for net in self._frozen():
+            net.train(self.cfg.no_grad_dropout)
+        try:
+            yield
+        finally:
+            for net in self._trained() + self._frozen():
+                net.eval()
+
+    @contextmanager
+    def _no_dropout(self, *nets: nn.Module) -> Iterator[None]:
+        """Eval mode for a no-grad pass of trained nets (unless ``no_grad_dropout``)."""
+        if self.cfg.no_grad_dropout:
+            yield
+            return
+        for net in nets:
+            net.eval()
+        try:
+            yield
+        finally:
+            for net in nets:
+                net.train()
+
+    def _clamp_grads(self, params: list[nn.Parameter]) -> None:
+        """Element-wise gradient clamp to +-cfg.grad_clamp (official code), fused."""
+        grads = [p.grad for p in params if p.grad is not None]
+        if self.cfg.grad_clamp > 0 and grads:
+            torch._foreach_clamp_min_(grads, -self.cfg.grad_clamp)
+            torch._foreach_clamp_max_(grads, self.cfg.grad_clamp)
+
+    # ------------------------------------------------------------ update
+
+    def _sample_z(self, obs: torch.Tensor) -> torch.Tensor:
+        """Training z's [N, d]: Gaussian on the sphere, mixed with B of permuted batch states."""
+        with self._no_dropout(self.model.backward_net):
+            return fb_losses.sample_z(obs.shape[0], self.z_dim, self.generator, mix_obs=obs,
+                                      embed=self.model.backward_net,
+                                      mix_ratio=self.cfg.z_mix_ratio)
+
+    @torch.no_grad()
+    def _next_action(self, next_obs: torch.Tensor, next_action: torch.Tensor,
+                     z: torch.Tensor) -> torch.Tensor:
+        """a' for the FB target: dataset a' with prob. rho_a, else the best of K_train samples."""
+        cfg, m = self.cfg, self.model
+        if cfg.rho_a >= 1.0:
+            return next_action
+        with self._no_dropout(m.forward_net):
+            best = rejection_sample(m.sample_policy, m.q_value, next_obs, z, cfg.k_train,
+                                    self.generator)  # N x a
+        if cfg.rho_a <= 0.0:
+            return best
+        use_data = torch.rand(next_obs.shape[0], 1, generator=self.generator,
+                              device=next_obs.device) < cfg.rho_a
+        return torch.where(use_data, next_action, best)
+
+    def _update_value(self, obs: torch.Tensor, z: torch.Tensor,
+                      q: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One V step on the expectile loss of q - V(s, z); q = min_k F_k(s, a, z)^T z, detached."""
+        v = self.value_net(torch.cat([obs, z], dim=-1)).squeeze(-1)  # N
+        loss = expectile_loss(q - v, self.cfg.expectile)
+        self.value_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.value_optimizer.step()
+        return {"v_loss": loss, "V_mean": v.detach().mean()}
+
+    def _update_fb(self, next_obs: torch.Tensor, next_action: torch.Tensor, z: torch.Tensor,
+                   f: torch.Tensor, q: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One F/B step on L_FB + ortho_coef L_ortho + omega_q L_F-reg.
+
+        f = F(s, a, z) [k, N, d] and q = F^T z [k, N] come from the forward pass that also gave V
+        its target; next_action is the chosen a' [N, a].
+        """
+        cfg, m = self.cfg, self.model
+        with torch.no_grad():
+            target_f = self.target_forward(next_obs, next_action, z)  # k x N x d
+            target_b = self.target_backward(next_obs)  # N x d
+            target_m = fb_losses.m_matrix(target_f, target_b).min(0).values  # N x N
+            next_v = self.value_net(torch.cat([next_obs, z], dim=-1)).squeeze(-1)  # N
+        b = m.backward_net(next_obs)  # N x d
+        m_mat = fb_losses.m_matrix(f, b)  # k x N x N
+        loss_fb = fb_losses.fb_loss(m_mat, target_m, cfg.gamma)
+        loss_ortho = fb_losses.orthonormality_loss(b)
+        target_q = freg_target(b.detach() if cfg.freg_detach_b else b, z, next_v, cfg.gamma)
+        loss_freg = fb_losses.q_loss(q, target_q)
+        total = loss_fb + cfg.ortho_coef * loss_ortho + cfg.omega_q * loss_freg
+
+        self.fb_optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self._clamp_grads(list(m.forward_net.parameters()) + list(m.backward_net.parameters()))
+        self.fb_optimizer.step()
+        if self.fb_scheduler is not None:
+            self.fb_scheduler.step()
+
+        m_det = m_mat.detach()
+        return {
+            "fb_loss": loss_fb, "ortho_loss": loss_ortho, "freg_loss": loss_freg,
+            "M_diag": fb_losses.diag_mean(m_det).mean(),
+            "M_offdiag": fb_losses.offdiag_mean(m_det).mean(),
+            "target_M": target_m.mean(),
+            "B_norm": b.detach().norm(dim=-1).mean(),
+            "Q_mean": q.detach().min(0).values.mean(),
+        }
+
+    def _update_policy(self, obs: torch.Tensor, action: torch.Tensor,
+                       z: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One policy step on mean_b w_b * loss_b, w = min(exp(alpha (min_k F_k^T z - V)), clip)."""
+        cfg, m = self.cfg, self.model
+        with torch.no_grad(), self._no_dropout(m.forward_net):
+            q = m.q_value(obs, action, z)  # N, with the F just updated
+            v = self.value_net(torch.cat([obs, z], dim=-1)).squeeze(-1)  # N
+            weights = advantage_weights(q, v, cfg.alpha, cfg.weight_clip)
+        loss = self.online_policy.loss(action, obs, z, weights, self.generator)
+        params = list(self.online_policy.parameters())
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self._clamp_grads(params)
+        self.policy_optimizer.step()
+        return {"actor_loss": loss, "adv_mean": (q - v).mean(), "weight_mean": weights.mean(),
+                "weight_clip_frac": (weights >= cfg.weight_clip).float().mean()}
+
+    def _update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        cfg, m = self.cfg, self.model
+        obs, next_obs = m.normalize_obs(batch.obs), m.normalize_obs(batch.next_obs)
+        action = m.normalize_action(batch.action)
+        with record_function("breeze/sample_z"):
+            z = self._sample_z(obs)  # N x d
+        with record_function("breeze/sampling"):
+            next_action = self._next_action(next_obs, m.normalize_action(batch.next_action), z)
+        with record_function("breeze/representation"):
+            f = m.forward_net(obs, action, z)  # k x N x d
+            q = fb_losses.q_from_f(f, z)  # k x N
+        with record_function("breeze/value"):
+            metrics = self._update_value(obs, z, q.detach().min(0).values)
+        with record_function("breeze/representation"):
+            metrics.update(self._update_fb(next_obs, next_action, z, f, q))
+        with record_function("breeze/policy"):
+            metrics.update(self._update_policy(obs, action, z))
+        with record_function("breeze/targets"):
+            polyak_update_(self.target_forward, m.forward_net, cfg.target_tau)
+            polyak_update_(self.target_backward, m.backward_net, cfg.target_tau)
+            polyak_update_(m.policy, self.online_policy, cfg.policy_ema)
+        metrics["lr_fb"] = torch.tensor(self.fb_optimizer.param_groups[0]["lr"])  # CPU scalar
+        return metrics
+
+    def update(self, batch: Batch, step: int) -> dict[str, torch.Tensor]:
+        """z -> next-action sampling -> V step -> F/B step -> policy step -> targets/EMA.
+
+        Metrics are detached 0-dim tensors; no host syncs.
+        """
+        with self._dropout_rng(), self._training_mode():
+            metrics = self._update(batch)
+        return {key: value.detach() for key, value in metrics.items()}
+
+    # ------------------------------------------------------------ inference
+
+    def set_dataset_stats(self, obs_mean: torch.Tensor, obs_std: torch.Tensor,
+                          action_mean: torch.Tensor, action_std: torch.Tensor) -> None:
+        """Standardise with (x - mu) / (sigma + 1e-5); kept in the model's state dict."""
+        if not self.cfg.standardize:
+            return
+        m = self.model
+        with torch.no_grad():
+            m.obs_shift.copy_(obs_mean)
+            m.obs_scale.copy_(obs_std + STD_EPS)
+            m.action_shift.copy_(action_mean)
+            m.action_scale.copy_(action_std + STD_EPS)
+
+    @torch.no_grad()
+    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        return self.model.infer_z_from_rewards(next_obs, rewards)
+
+    @torch.no_grad()
+    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
+        return self.model.infer_z_from_goal(goal_obs)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return self.model.act(obs, z, self.act_generator)
+
+    @torch.no_grad()
+    def value_diagnostics(self, start_obs: torch.Tensor, start_action: torch.Tensor,
+                          future_obs: torch.Tensor, state_obs: torch.Tensor,
+                          z: torch.Tensor) -> dict[str, torch.Tensor]:
+        """{"M": [n*m] min_k F_k(s0,a0,z)^T B(s+), "Q": [k] min_k F_k(s, a*, z)^T z}.
+
+        a* is the action :meth:`act` would take (best of k_eval EMA samples; ``diag_k`` candidates
+        when set). start_obs [n, o],
+        start_action [n, a], future_obs [m, o], state_obs [k, o], z [d].
+        """
+        m = self.model
+        z_start = z.unsqueeze(0).expand(start_obs.shape[0], -1)  # n x d
+        z_state = z.unsqueeze(0).expand(state_obs.shape[0], -1)  # k x d
+        obs = m.normalize_obs(state_obs)
+        action = m.select_action(obs, z_state, self.cfg.diag_k or self.cfg.k_eval,
+                                 self.act_generator)
+        return {"M": m.m_values(start_obs, start_action, future_obs, z_start).reshape(-1),
+                "Q": m.q_value(obs, action, z_state)}
+
+    # ------------------------------------------------------------ checkpoints
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "online_policy": self.online_policy.state_dict(),
+            "value_net": self.value_net.state_dict(),
+            "target_forward": self.target_forward.state_dict(),
+            "target_backward": self.target_backward.state_dict(),
+            "fb_optimizer": self.fb_optimizer.state_dict(),
+            "fb_scheduler": None if self.fb_scheduler is None else self.fb_scheduler.state_dict(),
+            "value_optimizer": self.value_optimizer.state_dict(),
+            "policy_optimizer": self.policy_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "act_generator": self.act_generator.get_state(),
+            "dropout_rng": self._dropout_state.clone(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.model.load_state_dict(state["model"])
+        self.online_policy.load_state_dict(state["online_policy"])
+        self.value_net.load_state_dict(state["value_net"])
+        self.target_forward.load_state_dict(state["target_forward"])
+        self.target_backward.load_state_dict(state["target_backward"])
+        self.fb_optimizer.load_state_dict(state["fb_optimizer"])
+        if self.fb_scheduler is not None:
+            self.fb_scheduler.load_state_dict(state["fb_scheduler"])
+        self.value_optimizer.load_state_dict(state["value_optimizer"])
+        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
+        self.generator.set_state(state["generator"].to("cpu", torch.uint8))
+        self.act_generator.set_state(state["act_generator"].to("cpu", torch.uint8))
+        self._dropout_state = state["dropout_rng"].to("cpu", torch.uint8)
