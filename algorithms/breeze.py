@@ -663,14 +663,6 @@ class BreezeAgent(Agent):
             m.action_scale.copy_(action_std + STD_EPS)
 
     @torch.no_grad()
-    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        return self.model.infer_z_from_rewards(next_obs, rewards)
-
-    @torch.no_grad()
-    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
-        return self.model.infer_z_from_goal(goal_obs)
-
-    @torch.no_grad()
     def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return self.model.act(obs, z, self.act_generator)
 

@@ -45,20 +45,21 @@ class Agent:
         it beyond the batch (e.g. HILP's future-state goals via ``dataset.episode_end``);
         the default ignores it."""
 
+    # The defaults delegate to the inference model, which most methods give these methods.
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
         """z for a task from labelled samples: next_obs [n, o], rewards [n] -> z [d]."""
-        raise NotImplementedError
+        return self.model.infer_z_from_rewards(next_obs, rewards)
 
     @torch.no_grad()
     def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
         """z for reaching a goal: goal_obs [o] -> z [d]."""
-        raise NotImplementedError
+        return self.model.infer_z_from_goal(goal_obs)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """Evaluation actions: obs [E, o], z [E, d] -> actions [E, a] in [-1, 1]."""
-        raise NotImplementedError
+        return self.model.act(obs, z)
 
     @torch.no_grad()
     def value_diagnostics(self, start_obs: torch.Tensor, start_action: torch.Tensor,

@@ -262,18 +262,6 @@ class FBAgentBase(Agent):
         return {key: value.detach() for key, value in metrics.items()}
 
     @torch.no_grad()
-    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        return self.model.infer_z_from_rewards(next_obs, rewards)
-
-    @torch.no_grad()
-    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
-        return self.model.infer_z_from_goal(goal_obs)
-
-    @torch.no_grad()
-    def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return self.model.act(obs, z)
-
-    @torch.no_grad()
     def value_diagnostics(self, start_obs: torch.Tensor, start_action: torch.Tensor,
                           future_obs: torch.Tensor, state_obs: torch.Tensor,
                           z: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -305,21 +305,9 @@ class SFAgentBase(Agent):
     # ------------------------------------------------------------ inference
 
     @torch.no_grad()
-    def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        return self.model.infer_z_from_rewards(next_obs, rewards)
-
-    @torch.no_grad()
-    def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
-        return self.model.infer_z_from_goal(goal_obs)
-
-    @torch.no_grad()
     def infer_z_from_goal_at(self, obs: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor:
         """Per-step goal z [E, d] = sqrt(d) * normalize(phi(g) - phi(s))."""
         return self.model.infer_z_from_goal_at(obs, goal_obs)
-
-    @torch.no_grad()
-    def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return self.model.act(obs, z)
 
     @torch.no_grad()
     def value_diagnostics(self, start_obs: torch.Tensor, start_action: torch.Tensor,
