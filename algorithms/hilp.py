@@ -121,6 +121,8 @@ class HILPModel(SFModel):
 class HILPAgent(SFAgentBase):
     """HILP training agent: the shared SF update with the temporal-distance feature loss."""
 
+    state_attributes = (*SFAgentBase.state_attributes, "target_phi")
+
     model_cls = HILPModel
     cfg: HILPConfig
     model: HILPModel
@@ -204,5 +206,3 @@ class HILPAgent(SFAgentBase):
         mean = self.model.features.running_mean
         m = self.cfg.feature_mean_momentum
         mean.mul_(m).add_(self._phi1_obs_mean, alpha=1.0 - m)
-
-    state_attributes = (*SFAgentBase.state_attributes, "target_phi")

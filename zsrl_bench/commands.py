@@ -56,7 +56,8 @@ def run_collect(cfg: CollectConfig) -> None:
                    checkpoint_every=cfg.checkpoint_every)
     if overwriting:
         print(file=sys.stderr)
-    raw = load_raw(path, get_domain(cfg.domain).spec, use_cache=False)
+    # Loading through the cache builds it now, so the first `zsrl train` on it reuses this read.
+    raw = load_raw(path, get_domain(cfg.domain).spec)
     print(f"dataset {path}: {raw.num_episodes} episodes, {len(raw.observations)} rows, "
           f"{raw.observations.shape[1]}-d observations, {raw.actions.shape[1]}-d actions "
           f"({time.perf_counter() - began:.1f} s)")
