@@ -36,6 +36,7 @@ from zsrl_bench.batch import Batch
 from zsrl_bench.breeze_hparams import breeze_hparams
 from zsrl_bench.diffusion import DiffusionPolicy
 from zsrl_bench.networks import (
+    LAYOUTS,
     BackwardNet,
     ForwardNet,
     mlp,
@@ -75,8 +76,11 @@ class BreezeConfig:
     policy_ema: float = 0.001  # EMA rate of the acting (target) policy, every update
     weight_clip: float = 100.0  # upper clip of the advantage weights
     # clip policy samples to the action box [-1, 1] (in standardised units) after every denoising
-    # step, as IDQL's sampler; False: no clipping, as the official code
-    clip_samples: bool = True
+    # step, as IDQL's sampler (a switch); False: no clipping, as the official code
+    clip_samples: bool = False
+    # F-reg's bootstrap V(s', z) from V after this update's V step (a switch); False: V before
+    # its step, as the official code (V_next is computed before the V update)
+    freg_updated_v: bool = False
     freg_detach_b: bool = False  # detach B in F-reg's implicit reward (official code: False)
     standardize: bool = True  # standardise states and actions with the dataset statistics
     # --- ablations (table:component_abl) ---
@@ -97,9 +101,9 @@ class BreezeConfig:
     b_ff_dim: int = 2048  # feed-forward width
     b_dropout: float = 0.1  # dropout
     # --- MLP F and B (fb_enhancement=False: FB's networks) ---
-    mlp_f_hidden_dim: int = 1024  # hidden width of each MLP F head (preprocessors as above)
+    # zero-shot-rl's FB layout (networks.LAYOUTS["zero_shot_rl"]), preprocessors as above
+    mlp_f_hidden_dim: int = 1024  # hidden width of each MLP F head
     mlp_b_hidden_dim: int = 256  # hidden width of the MLP B
-    mlp_b_hidden_layers: int = 2  # hidden layers of the MLP B
     # --- V(s, z) ---
     v_hidden_dims: tuple[int, ...] = (512, 512)  # Linear-LN-Tanh, then Linear-ReLU
     # --- policy ---
@@ -128,9 +132,9 @@ class BreezeConfig:
     grad_clamp: float = 1.0  # element-wise gradient clamp of F/B and the policy (0 disables)
     # --- implementation ---
     # keep dropout on in the no-grad passes of an update (targets, candidate scoring, z mix,
-    # advantage weights, next-action sampling), as the official code, which never calls eval();
-    # False runs those passes in eval mode
-    no_grad_dropout: bool = False
+    # advantage weights, next-action sampling), as the official code, whose nets stay in train
+    # mode between evaluations; False (a switch) runs those passes in eval mode
+    no_grad_dropout: bool = True
     compile: bool = False  # torch.compile F, B, V and the policy networks
     max_sample_rows: int = 16384  # act/diagnostics sample at most this many rows per call
     diag_k: int = 0  # candidates for the Q diagnostic's action (0: k_eval, as act)
@@ -289,7 +293,7 @@ def build_forward(cfg: BreezeConfig, obs_dim: int, action_dim: int) -> nn.Module
                                    cfg.f_blocks, cfg.f_ff_dim, cfg.f_head_hidden_dim, cfg.f_heads,
                                    cfg.f_dropout)
     return ForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.mlp_f_hidden_dim,
-                      cfg.f_preprocessor_dims, cfg.f_heads)
+                      cfg.f_preprocessor_dims, cfg.f_heads, arch=LAYOUTS["zero_shot_rl"])
 
 
 def build_backward(cfg: BreezeConfig, obs_dim: int) -> nn.Module:
@@ -298,7 +302,8 @@ def build_backward(cfg: BreezeConfig, obs_dim: int) -> nn.Module:
         return TransformerBackwardNet(obs_dim, cfg.z_dim, cfg.b_d_model, cfg.b_heads,
                                       cfg.b_encoder_layers, cfg.b_decoder_layers, cfg.b_ff_dim,
                                       cfg.b_dropout)
-    return BackwardNet(obs_dim, cfg.z_dim, cfg.mlp_b_hidden_dim, cfg.mlp_b_hidden_layers)
+    return BackwardNet.from_layout(obs_dim, cfg.z_dim, cfg.mlp_b_hidden_dim,
+                                   LAYOUTS["zero_shot_rl"])
 
 
 def build_policy(cfg: BreezeConfig, obs_dim: int, action_dim: int) -> nn.Module:
@@ -560,19 +565,24 @@ class BreezeAgent(Agent):
         self.value_optimizer.step()
         return {"v_loss": loss, "V_mean": v.detach().mean()}
 
+    @torch.no_grad()
+    def _next_value(self, next_obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """V(s', z) for F-reg's target: [N, o], [N, d] -> [N]."""
+        return self.value_net(torch.cat([next_obs, z], dim=-1)).squeeze(-1)
+
     def _update_fb(self, next_obs: torch.Tensor, next_action: torch.Tensor, z: torch.Tensor,
-                   f: torch.Tensor, q: torch.Tensor) -> dict[str, torch.Tensor]:
+                   f: torch.Tensor, q: torch.Tensor,
+                   next_v: torch.Tensor) -> dict[str, torch.Tensor]:
         """One F/B step on L_FB + ortho_coef L_ortho + omega_q L_F-reg.
 
         f = F(s, a, z) [k, N, d] and q = F^T z [k, N] come from the forward pass that also gave V
-        its target; next_action is the chosen a' [N, a].
+        its target; next_action is the chosen a' [N, a]; next_v = V(s', z) [N] (no gradient).
         """
         cfg, m = self.cfg, self.model
         with torch.no_grad():
             target_f = self.target_forward(next_obs, next_action, z)  # k x N x d
             target_b = self.target_backward(next_obs)  # N x d
             target_m = fb_losses.m_matrix(target_f, target_b).min(0).values  # N x N
-            next_v = self.value_net(torch.cat([next_obs, z], dim=-1)).squeeze(-1)  # N
         b = m.backward_net(next_obs)  # N x d
         m_mat = fb_losses.m_matrix(f, b)  # k x N x N
         loss_fb = fb_losses.fb_loss(m_mat, target_m, cfg.gamma)
@@ -627,9 +637,13 @@ class BreezeAgent(Agent):
             f = m.forward_net(obs, action, z)  # k x N x d
             q = fb_losses.q_from_f(f, z)  # k x N
         with record_function("breeze/value"):
+            # the official code reads V(s', z) before V's step; freg_updated_v reads it after
+            next_v = None if cfg.freg_updated_v else self._next_value(next_obs, z)
             metrics = self._update_value(obs, z, q.detach().min(0).values)
+            if next_v is None:
+                next_v = self._next_value(next_obs, z)
         with record_function("breeze/representation"):
-            metrics.update(self._update_fb(next_obs, next_action, z, f, q))
+            metrics.update(self._update_fb(next_obs, next_action, z, f, q, next_v))
         with record_function("breeze/policy"):
             metrics.update(self._update_policy(obs, action, z))
         with record_function("breeze/targets"):

@@ -62,7 +62,7 @@ class HILPConfig(SFConfig):
 
     psi_preprocessor_dims: tuple[int, ...] = (1024, 512)  # controllable_agent's preprocessors
     actor_preprocessor_dims: tuple[int, ...] = (1024, 512)
-    preprocessor_layernorm_tanh: bool = True  # Linear-LayerNorm-Tanh first layer (HILP code)
+    arch: str = "controllable_agent"  # HILP's fb_modules.py is controllable_agent's layout
     lr_features: float = 5e-4  # Adam learning rate of both phi nets (5 x lr)
     batch_size: int = 1024  # transitions per update
     grad_clamp: float = 0.0  # HILP clamps no gradients

@@ -53,8 +53,9 @@ class SFLAPModel(SFModel):
 
     def __init__(self, cfg: SFLAPConfig, obs_dim: int, action_dim: int) -> None:
         super().__init__(cfg, obs_dim, action_dim)
+        # zero-shot-rl's LaplacianFeatures: AbstractMLP(layernorm=True), default init
         self.features = BackwardNet(obs_dim, cfg.z_dim, cfg.phi_hidden_dim, cfg.phi_hidden_layers,
-                                    normalize=True)
+                                    normalize=True, layernorm_tanh_first=True)
 
 
 @register("sf_lap", SFLAPConfig, "Successor features on Laplacian features (Touati et al. 2023)")

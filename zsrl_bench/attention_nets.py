@@ -43,14 +43,16 @@ class TokenMixingBlock(nn.Module):
     """One F block on a short token sequence: x [B, L, e] -> [B, L, e].
 
     a = SelfAttention(x) (single head, softmax(q k^T / sqrt(e)) v, no output projection);
-    r = a + FF(a) with FF = RMSNorm-Linear(e, ff)-GELU-Dropout-Linear(ff, e)-Dropout;
-    out = LayerNorm(Dropout(r)). The attention has no residual; the FF has one (official code).
+    r = a + FF(LayerNorm(a)) with FF = RMSNorm-Linear(e, ff)-GELU-Dropout-Linear(ff, e)-Dropout;
+    out = LayerNorm(Dropout(r)). The attention has no residual; the FF has one (official code,
+    ``agents/breeze/utils/base.py`` AttentionForwardRepresentation: norm_i before feedforward_i).
     q, k, v come from one fused Linear(e, 3e) whose three blocks are initialised separately.
     """
 
     def __init__(self, dim: int, ff_dim: int, dropout: float) -> None:
         super().__init__()
         self.qkv = nn.Linear(dim, 3 * dim)
+        self.ff_norm = nn.LayerNorm(dim)
         self.ff = nn.Sequential(RMSNorm(dim), nn.Linear(dim, ff_dim), nn.GELU(),
                                 nn.Dropout(dropout), nn.Linear(ff_dim, dim), nn.Dropout(dropout))
         self.dropout = nn.Dropout(dropout)
@@ -66,7 +68,7 @@ class TokenMixingBlock(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         q, k, v = self.qkv(x).chunk(3, dim=-1)  # B x L x e each
         attended = functional.scaled_dot_product_attention(q, k, v)  # scale 1/sqrt(e)
-        return self.norm(self.dropout(attended + self.ff(attended)))
+        return self.norm(self.dropout(attended + self.ff(self.ff_norm(attended))))
 
 
 class AttentionForwardNet(nn.Module):

@@ -29,6 +29,7 @@ from zsrl_bench.networks import (
     ActorNet,
     BackwardNet,
     ForwardNet,
+    layout,
     polyak_update_,
     sqrt_d_normalize,
 )
@@ -52,13 +53,12 @@ class FBConfig:
     f_hidden_dim: int = 1024  # hidden width of each F head
     f_heads: int = 2  # number of F heads; targets and actor use their minimum
     b_hidden_dim: int = 256  # hidden width of B
-    b_hidden_layers: int = 2  # hidden layers of B (first is Linear-LayerNorm-Tanh)
     b_normalize: bool = True  # rescale B(s) to norm sqrt(d)
     actor_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # actor's phi(s), phi(s,z)
     actor_hidden_dim: int = 1024  # hidden width of the actor's trunk
-    # first preprocessor layer of F and actor as Linear-LayerNorm-Tanh (controllable_agent)
-    # instead of Linear-ReLU (zero-shot-rl)
-    preprocessor_layernorm_tanh: bool = False
+    # network layout (normalisation placement, depth of F heads / B / actor trunk, init):
+    # "zero_shot_rl" (the code the paper ran) or "controllable_agent" (networks.LAYOUTS)
+    arch: str = "zero_shot_rl"
     lr_f: float = 1e-4  # Adam learning rate of F
     lr_b: float = 1e-4  # Adam learning rate of B
     lr_actor: float = 1e-4  # Adam learning rate of the actor
@@ -103,14 +103,13 @@ class FBModel(nn.Module):
     def __init__(self, cfg: FBConfig, obs_dim: int, action_dim: int) -> None:
         super().__init__()
         self.z_dim = cfg.z_dim
-        ln_tanh = cfg.preprocessor_layernorm_tanh
+        arch = layout(cfg.arch)
         self.forward_net = ForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.f_hidden_dim,
-                                      cfg.f_preprocessor_dims, cfg.f_heads,
-                                      layernorm_tanh_first=ln_tanh)
-        self.backward_net = BackwardNet(obs_dim, cfg.z_dim, cfg.b_hidden_dim, cfg.b_hidden_layers,
-                                        cfg.b_normalize)
+                                      cfg.f_preprocessor_dims, cfg.f_heads, arch=arch)
+        self.backward_net = BackwardNet.from_layout(obs_dim, cfg.z_dim, cfg.b_hidden_dim, arch,
+                                                    cfg.b_normalize)
         self.actor = ActorNet(obs_dim, action_dim, cfg.z_dim, cfg.actor_hidden_dim,
-                              cfg.actor_preprocessor_dims, layernorm_tanh_first=ln_tanh)
+                              cfg.actor_preprocessor_dims, arch=arch)
 
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:

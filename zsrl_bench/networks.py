@@ -3,17 +3,21 @@
 Shape letters: B = batch, o = observation dim, a = action dim, d = z dim, n = ensemble size.
 
 What each method takes from here:
-- FB / VCFB / MCFB / BREEZE: :class:`ForwardNet` F(s, a, z), :class:`BackwardNet` B(s),
-  :class:`ActorNet` pi(s, z) (BREEZE adds V(s, z), an :func:`mlp` on [s, z]).
-- SF-LAP: psi(s, a, z) is a :class:`ForwardNet`; phi(s) a :class:`BackwardNet` with 3 hidden
-  layers.
-- HILP: phi(s) is an :func:`mlp` with ``layernorm_tanh_first=True``.
+- FB / VCFB / MCFB: :class:`ForwardNet` F(s, a, z), :class:`BackwardNet` B(s), :class:`ActorNet`
+  pi(s, z), in the :class:`Layout` named by the config's ``arch`` (default ``zero_shot_rl``, the
+  code the BREEZE paper ran; ``controllable_agent`` as a switch).
+- SF-LAP: psi(s, a, z) is a :class:`ForwardNet`, the actor an :class:`ActorNet` (zero-shot-rl
+  layout); phi(s) a :class:`BackwardNet` with 3 hidden layers and a LayerNorm-Tanh input block.
+- HILP: psi and actor in the ``controllable_agent`` layout (HILP's code is a copy of it); phi(s)
+  an :func:`mlp` with ``layernorm_tanh_first=True``.
+- BREEZE: V(s, z) is an :func:`mlp`; its ``fb_enhancement=false`` ablation uses FB's F and B.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -130,28 +134,77 @@ class EnsembleMLP(nn.Module):
         return self.net(x)
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Where a reference codebase puts normalisation, how deep its MLPs are, how it initialises.
+
+    The widths (preprocessor dims, hidden sizes) are config fields; a layout fixes the rest of the
+    F / B / actor networks (:class:`ForwardNet`, :class:`BackwardNet`, :class:`ActorNet`).
+    """
+
+    preprocessor_layernorm_tanh: bool  # first preprocessor layer Linear-LayerNorm-Tanh
+    forward_head_hidden_layers: int  # hidden layers of each F head
+    backward_hidden_layers: int  # hidden layers of B
+    backward_layernorm_tanh: bool  # first B layer Linear-LayerNorm-Tanh
+    actor_hidden_layers: int  # hidden layers of the actor trunk after the preprocessors
+    actor_layernorm_tanh: bool  # first actor-trunk layer Linear-LayerNorm-Tanh
+    orthogonal_init: bool  # orthogonal weights, zero biases (else PyTorch's default init)
+
+
+LAYOUTS: dict[str, Layout] = {
+    # enjeeneer/zero-shot-rl, agents/fb/models.py + agents/base.py (AbstractMLP, AbstractActor)
+    # at agents/fb/config.yaml: what the BREEZE paper ran for FB, VCFB, MCFB and SF-LAP
+    "zero_shot_rl": Layout(preprocessor_layernorm_tanh=False, forward_head_hidden_layers=2,
+                           backward_hidden_layers=3, backward_layernorm_tanh=False,
+                           actor_hidden_layers=2, actor_layernorm_tanh=True,
+                           orthogonal_init=False),
+    # facebookresearch/controllable_agent, url_benchmark/agent/fb_modules.py (preprocess=True,
+    # add_trunk=False), also seohongpark/HILP's hilp_zsrl copy of it
+    "controllable_agent": Layout(preprocessor_layernorm_tanh=True, forward_head_hidden_layers=1,
+                                 backward_hidden_layers=2, backward_layernorm_tanh=True,
+                                 actor_hidden_layers=1, actor_layernorm_tanh=False,
+                                 orthogonal_init=True),
+}
+
+
+def layout(name: str) -> Layout:
+    """The :class:`Layout` called ``name``; unknown names list the known ones."""
+    if name not in LAYOUTS:
+        raise ValueError(f"arch={name!r} is not a known layout: expected one of "
+                         f"{', '.join(LAYOUTS)}")
+    return LAYOUTS[name]
+
+
+def _init_(module: nn.Module, orthogonal: bool) -> None:
+    if orthogonal:
+        orthogonal_init_(module)
+
+
 class ForwardNet(nn.Module):
     """F(s, a, z) with ``n_heads`` heads (also the shape of SF-LAP's psi and HILP's SFs).
 
     Two preprocessors embed phi(s, a) and phi(s, z) (MLPs whose last width is the embedding size,
-    ReLU at the end); their concatenation feeds the heads, one :class:`EnsembleMLP`
-    Linear(2*embed, hidden)-ReLU-Linear(hidden, d).
+    ReLU at the end; the first layer Linear-LayerNorm-Tanh where the layout says so); their
+    concatenation feeds the heads, one :class:`EnsembleMLP`
+    [Linear(2*embed, hidden)-ReLU] x ``layout.forward_head_hidden_layers``-Linear(hidden, d).
 
     forward: obs [B, o], action [B, a], z [B, d] -> [n_heads, B, d].
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int = 1024,
                  preprocessor_dims: Sequence[int] = (1024, 1024, 512), n_heads: int = 2, *,
-                 layernorm_tanh_first: bool = False) -> None:
+                 arch: Layout = LAYOUTS["zero_shot_rl"]) -> None:
         super().__init__()
         *pre_hidden, embed_dim = preprocessor_dims
+        ln_tanh = arch.preprocessor_layernorm_tanh
         self.obs_action_embed = mlp(obs_dim + action_dim, pre_hidden, embed_dim,
-                                    layernorm_tanh_first=layernorm_tanh_first, out_activation=True)
+                                    layernorm_tanh_first=ln_tanh, out_activation=True)
         self.obs_z_embed = mlp(obs_dim + z_dim, pre_hidden, embed_dim,
-                               layernorm_tanh_first=layernorm_tanh_first, out_activation=True)
-        self.heads = EnsembleMLP(2 * embed_dim, [hidden_dim], z_dim, n_heads)
+                               layernorm_tanh_first=ln_tanh, out_activation=True)
+        self.heads = EnsembleMLP(2 * embed_dim, [hidden_dim] * arch.forward_head_hidden_layers,
+                                 z_dim, n_heads)
         self.n_heads = n_heads
-        orthogonal_init_(self)
+        _init_(self, arch.orthogonal_init)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         h_sa = self.obs_action_embed(torch.cat([obs, action], dim=-1))  # B x embed
@@ -160,55 +213,76 @@ class ForwardNet(nn.Module):
 
 
 class BackwardNet(nn.Module):
-    """B(s): Linear(o, h)-LayerNorm-Tanh-[Linear(h, h)-ReLU] x (hidden_layers-1)-Linear(h, d).
+    """B(s): an MLP [Linear(o, h)-act] x hidden_layers-Linear(h, d), optionally sqrt(d)-normalised.
 
-    With ``normalize`` the output is rescaled to norm sqrt(d). forward: obs [B, o] -> [B, d].
-    ``hidden_layers=3`` gives SF-LAP's phi(s).
+    With ``layernorm_tanh_first`` the first hidden layer is Linear-LayerNorm-Tanh (ReLU after the
+    others). :meth:`from_layout` builds FB's B for a reference layout; SF-LAP's phi(s) is
+    ``BackwardNet(o, d, 256, 3, layernorm_tanh_first=True)``. forward: obs [B, o] -> [B, d].
     """
 
-    def __init__(self, obs_dim: int, z_dim: int, hidden_dim: int = 256, hidden_layers: int = 2,
-                 normalize: bool = True) -> None:
+    def __init__(self, obs_dim: int, z_dim: int, hidden_dim: int = 256, hidden_layers: int = 3,
+                 normalize: bool = True, *, layernorm_tanh_first: bool = False,
+                 orthogonal: bool = False) -> None:
         super().__init__()
-        self.net = mlp(obs_dim, [hidden_dim] * hidden_layers, z_dim, layernorm_tanh_first=True)
+        self.net = mlp(obs_dim, [hidden_dim] * hidden_layers, z_dim,
+                       layernorm_tanh_first=layernorm_tanh_first)
         self.normalize = normalize
-        orthogonal_init_(self)
+        _init_(self, orthogonal)
+
+    @classmethod
+    def from_layout(cls, obs_dim: int, z_dim: int, hidden_dim: int, arch: Layout,
+                    normalize: bool = True) -> BackwardNet:
+        """FB's B in the layout ``arch`` (depth, input block and init from the layout)."""
+        return cls(obs_dim, z_dim, hidden_dim, arch.backward_hidden_layers, normalize,
+                   layernorm_tanh_first=arch.backward_layernorm_tanh,
+                   orthogonal=arch.orthogonal_init)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         out = self.net(obs)
         return sqrt_d_normalize(out) if self.normalize else out
 
 
+ACTION_CLAMP_EPS = 1e-6  # the references' TruncatedNormal clamps to [-1 + eps, 1 - eps]
+
+
 def clipped_gaussian_sample(mean: torch.Tensor, std: float, clip: float,
                             generator: torch.Generator | None = None) -> torch.Tensor:
-    """TD3-style noisy action: clamp(mean + clamp(std * eps, -clip, clip), -1, 1), eps ~ N(0, I).
+    """TD3-style noisy action: clamp(mean + clamp(std * eps, -clip, clip), -1 + 1e-6, 1 - 1e-6),
+    eps ~ N(0, I).
 
     mean [B, a] -> [B, a]. The outer clamp is straight-through (gradient of the identity), as the
-    references' truncated normal does, so saturated actions still pass gradients to the actor.
-    ``generator=None`` draws from the global RNG of ``mean``'s device.
+    references' truncated normal (zero-shot-rl and controllable_agent ``utils.TruncatedNormal``)
+    does, so saturated actions still pass gradients to the actor. ``generator=None`` draws from
+    the global RNG of ``mean``'s device.
     """
     eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
     action = mean + (std * eps).clamp(-clip, clip)
-    return action + (action.clamp(-1.0, 1.0) - action).detach()
+    bound = 1.0 - ACTION_CLAMP_EPS
+    return action + (action.clamp(-bound, bound) - action).detach()
 
 
 class ActorNet(nn.Module):
     """Deterministic TD3-style actor pi(s, z) with F's two-preprocessor design.
 
-    Preprocessors phi(s) and phi(s, z), concatenated, then Linear(2*embed, hidden)-ReLU-
-    Linear(hidden, a) and tanh. forward: obs [B, o], z [B, d] -> mean action [B, a] in (-1, 1).
+    Preprocessors phi(s) and phi(s, z) (as F's), concatenated, then a trunk of
+    ``layout.actor_hidden_layers`` hidden layers of ``hidden_dim`` (the first Linear-LayerNorm-
+    Tanh where the layout says so, ReLU otherwise), Linear(hidden, a) and tanh.
+    forward: obs [B, o], z [B, d] -> mean action [B, a] in (-1, 1).
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int = 1024,
                  preprocessor_dims: Sequence[int] = (1024, 1024, 512), *,
-                 layernorm_tanh_first: bool = False) -> None:
+                 arch: Layout = LAYOUTS["zero_shot_rl"]) -> None:
         super().__init__()
         *pre_hidden, embed_dim = preprocessor_dims
+        ln_tanh = arch.preprocessor_layernorm_tanh
         self.obs_embed = mlp(obs_dim, pre_hidden, embed_dim,
-                             layernorm_tanh_first=layernorm_tanh_first, out_activation=True)
+                             layernorm_tanh_first=ln_tanh, out_activation=True)
         self.obs_z_embed = mlp(obs_dim + z_dim, pre_hidden, embed_dim,
-                               layernorm_tanh_first=layernorm_tanh_first, out_activation=True)
-        self.policy = mlp(2 * embed_dim, [hidden_dim], action_dim)
-        orthogonal_init_(self)
+                               layernorm_tanh_first=ln_tanh, out_activation=True)
+        self.policy = mlp(2 * embed_dim, [hidden_dim] * arch.actor_hidden_layers, action_dim,
+                          layernorm_tanh_first=arch.actor_layernorm_tanh)
+        _init_(self, arch.orthogonal_init)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         h_s = self.obs_embed(obs)  # B x embed

@@ -29,7 +29,7 @@ from zsrl_bench import fb_losses
 from zsrl_bench.agent import Agent
 from zsrl_bench.batch import Batch
 from zsrl_bench.fb_agent import clamp_grads_
-from zsrl_bench.networks import ActorNet, ForwardNet, polyak_update_, sqrt_d_normalize
+from zsrl_bench.networks import ActorNet, ForwardNet, layout, polyak_update_, sqrt_d_normalize
 
 # ---------------------------------------------------------------- pure functions
 
@@ -94,9 +94,9 @@ class SFConfig:
     psi_heads: int = 2  # number of psi heads; targets and actor use the minimum-Q head
     actor_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # actor's phi(s), phi(s,z)
     actor_hidden_dim: int = 1024  # hidden width of the actor's trunk
-    # first preprocessor layer of psi and actor as Linear-LayerNorm-Tanh (controllable_agent,
-    # HILP) instead of Linear-ReLU (zero-shot-rl)
-    preprocessor_layernorm_tanh: bool = False
+    # layout of psi and actor (normalisation placement, depth of heads / actor trunk, init):
+    # "zero_shot_rl" or "controllable_agent" (networks.LAYOUTS; HILP's code uses the latter)
+    arch: str = "zero_shot_rl"
     lr_psi: float = 1e-4  # Adam learning rate of psi
     lr_actor: float = 1e-4  # Adam learning rate of the actor
     lr_features: float = 5e-4  # Adam learning rate of the feature net(s) phi
@@ -145,12 +145,11 @@ class SFModel(nn.Module):
     def __init__(self, cfg: SFConfig, obs_dim: int, action_dim: int) -> None:
         super().__init__()
         self.z_dim = cfg.z_dim
-        ln_tanh = cfg.preprocessor_layernorm_tanh
+        arch = layout(cfg.arch)
         self.successor_net = ForwardNet(obs_dim, action_dim, cfg.z_dim, cfg.psi_hidden_dim,
-                                        cfg.psi_preprocessor_dims, cfg.psi_heads,
-                                        layernorm_tanh_first=ln_tanh)
+                                        cfg.psi_preprocessor_dims, cfg.psi_heads, arch=arch)
         self.actor = ActorNet(obs_dim, action_dim, cfg.z_dim, cfg.actor_hidden_dim,
-                              cfg.actor_preprocessor_dims, layernorm_tanh_first=ln_tanh)
+                              cfg.actor_preprocessor_dims, arch=arch)
 
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
