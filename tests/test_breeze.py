@@ -212,8 +212,10 @@ def test_transformer_backward_net_equals_nn_transformer_in_eval_mode():
             for i in (1, 2, 3):
                 copy_(getattr(layer, f"norm{i}"), getattr(mine, f"norm{i}"))
         copy_(ref.encoder.norm, net.encoder_norm), copy_(ref.decoder.norm, net.decoder_norm)
+        net.query_position_bias.normal_()  # a trained-like decoder position term
         obs = torch.randn(7, OBS_DIM)
-        out = ref(net.input_proj(obs).unsqueeze(1), net.query.expand(7, 1, e)).squeeze(1)
+        query = net.query + nn.functional.gelu(net.query_position_bias)  # the code's pos_decoder
+        out = ref(net.input_proj(obs).unsqueeze(1), query.expand(7, 1, e)).squeeze(1)
         expected = sqrt_d_normalize(net.output_proj(out))
         assert torch.allclose(net(obs), expected, atol=1e-5)
     # training mode: per-head dropout is active and drawn from the global RNG
@@ -352,7 +354,7 @@ def test_model_alone_acts_from_agent_checkpoint():
 
 
 def test_standardisation_and_action_box():
-    agent = make_agent(seed=3)
+    agent = make_agent(seed=3, clip_samples=True)
     m = agent.model
     a = torch.tensor([[0.6, -0.4]])
     assert torch.allclose(m.normalize_action(a), (a - 0.1) / (0.5 + 1e-5))
@@ -369,7 +371,7 @@ def test_standardisation_and_action_box():
 
 
 def test_inference_and_diagnostics():
-    agent = make_agent(seed=4)
+    agent = make_agent(seed=4, clip_samples=True)  # act's clamp to [-1, 1] changes no sample
     cfg, batch = agent.cfg, make_batch()
     z_r = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
     one_hot = torch.zeros(len(batch))
@@ -415,16 +417,19 @@ def test_grad_clamp_and_policy_step_touches_only_the_policy():
 
 
 def test_dropout_modes_inside_update():
-    agent = make_agent(seed=6)
-    with agent._training_mode():
-        assert agent.model.forward_net.training and agent.online_policy.training
-        assert not agent.target_forward.training and not agent.model.policy.training
-        with agent._no_dropout(agent.model.forward_net):
-            assert not agent.model.forward_net.training
-        assert agent.model.forward_net.training
-    code_like = make_agent(seed=6, no_grad_dropout=True)
+    eval_passes = make_agent(seed=6, no_grad_dropout=False)
+    with eval_passes._training_mode():
+        assert eval_passes.model.forward_net.training and eval_passes.online_policy.training
+        assert not eval_passes.target_forward.training and not eval_passes.model.policy.training
+        with eval_passes._no_dropout(eval_passes.model.forward_net):
+            assert not eval_passes.model.forward_net.training
+        assert eval_passes.model.forward_net.training
+    code_like = make_agent(seed=6)  # default: every net in train mode, as the official code
     with code_like._training_mode():
         assert code_like.target_forward.training and code_like.model.policy.training
+        with code_like._no_dropout(code_like.model.forward_net):
+            assert code_like.model.forward_net.training
+    assert not code_like.model.training  # acting and diagnostics run without dropout
 
 
 # ---------------------------------------------------------------- toy learning check

@@ -136,12 +136,12 @@ def test_paper_defaults_and_presets():
         dataclasses.replace(cfg, **preset)  # every preset key is a field
 
 
-@pytest.mark.parametrize("q_loss,ln_tanh", [(False, False), (True, True)])
-def test_update_changes_parameters_and_metrics_are_finite_tensors(q_loss, ln_tanh):
-    cfg = tiny_config(q_loss=q_loss, preprocessor_layernorm_tanh=ln_tanh)
+@pytest.mark.parametrize("q_loss,arch", [(False, "zero_shot_rl"), (True, "controllable_agent")])
+def test_update_changes_parameters_and_metrics_are_finite_tensors(q_loss, arch):
+    cfg = tiny_config(q_loss=q_loss, arch=arch)
     agent = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=0)
     second_layer = agent.model.forward_net.obs_action_embed[1]
-    assert isinstance(second_layer, torch.nn.LayerNorm) == ln_tanh
+    assert isinstance(second_layer, torch.nn.LayerNorm) == (arch == "controllable_agent")
     before = params_of(agent)
     metrics = agent.update(make_batch(), step=0)
     after = params_of(agent)

@@ -128,6 +128,7 @@ def test_clipped_gaussian_sample_gradient_passes_through_clamp():
     mean = torch.full((100, 1), 0.9, requires_grad=True)
     action = clipped_gaussian_sample(mean, std=1.0, clip=0.3,
                                      generator=torch.Generator().manual_seed(0))
-    assert (action == 1.0).any()  # some samples were clamped at the bound
+    # some samples were clamped at the references' bound 1 - 1e-6 (TruncatedNormal's eps)
+    assert (action == 1.0 - 1e-6).any() and action.max() == 1.0 - 1e-6
     action.sum().backward()
     assert torch.equal(mean.grad, torch.ones(100, 1))  # straight-through: d action / d mean = 1

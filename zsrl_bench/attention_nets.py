@@ -195,7 +195,9 @@ class TransformerBackwardNet(nn.Module):
     ``nn.Transformer(d_model=e, nhead=heads, num_encoder_layers, num_decoder_layers,
     dim_feedforward=ff_dim, dropout)`` semantics (post-norm layers, ReLU FF, a final LayerNorm
     after the encoder and after the decoder), source = the state token, target = one learned
-    query (init N(0, 1)). Linear layers (attention output projections included): orthogonal,
+    query (init N(0, 1)) plus the official code's decoder "position encoding"
+    GELU(Linear(1, e)(0)) = GELU(b) of a learned bias b (init 0; its weight multiplies 0 and is
+    not stored). Linear layers (attention output projections included): orthogonal,
     zero bias, as the official code's weight init; the value projections keep
     nn.MultiheadAttention's xavier init (a Parameter there, which that weight init skips).
     forward: obs [B, o] -> [B, d].
@@ -214,6 +216,7 @@ class TransformerBackwardNet(nn.Module):
         self.decoder_norm = nn.LayerNorm(d_model)
         self.output_proj = nn.Linear(d_model, z_dim)
         self.query = nn.Parameter(torch.randn(1, d_model))
+        self.query_position_bias = nn.Parameter(torch.zeros(d_model))
         self.normalize = normalize
         orthogonal_init_(self)
         for m in self.modules():
@@ -225,7 +228,7 @@ class TransformerBackwardNet(nn.Module):
         for layer in self.encoder:
             memory = layer(memory)
         memory = self.encoder_norm(memory)
-        t = self.query  # 1 x e
+        t = self.query + functional.gelu(self.query_position_bias)  # 1 x e
         for layer in self.decoder:
             t = layer(t, memory)
         out = self.output_proj(self.decoder_norm(t))  # B x d
