@@ -75,6 +75,12 @@ class HILPConfig(SFConfig):
     p_random_goal: float = 0.375  # prob. the goal is a uniformly random dataset state instead
     feature_type: str = "state"  # cumulant: "state" phi~(s') or "diff" phi~(s') - phi~(s)
     feature_mean_momentum: float = 0.995  # running mean <- m * mean + (1 - m) * mean_i phi_1(s_i)
+    # target phi's Polyak step towards phi after its optimizer step (a switch); False: towards
+    # the pre-step phi, as the HILP code (soft update inside the loss's forward pass)
+    phi_target_after_step: bool = False
+    # target phi's start as copies of phi (a switch); False: independently initialised, as the
+    # HILP code (it re-applies weight_init to every Linear after copying)
+    phi_target_copy_init: bool = False
 
     DOMAIN_DEFAULTS: ClassVar[dict[str, dict[str, Any]]] = {
         "walker": {"hilp_gamma": 0.96, "q_loss": False},
@@ -135,6 +141,10 @@ class HILPAgent(SFAgentBase):
             raise ValueError(f"goal_future={cfg.goal_future}: must be in [0, 1)")
         super().__init__(cfg, obs_dim, action_dim, device, seed)
         self.target_phi = copy.deepcopy(self.model.features.phi).requires_grad_(False)
+        if not cfg.phi_target_copy_init:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed + 3_000_017)
+                orthogonal_init_(self.target_phi)
         self._goal_obs: torch.Tensor | None = None  # R x o dataset rows
         self._rows: torch.Tensor | None = None  # T sorted next-state rows of the transitions
         self._episode_end: torch.Tensor | None = None  # T last row of each one's episode
@@ -195,14 +205,17 @@ class HILPAgent(SFAgentBase):
         loss, adv = hilp_value_loss(v_all, torch.stack(target_v_next), torch.stack(target_v),
                                     reward, mask, cfg.hilp_gamma, cfg.expectile)
         self._phi1_obs_mean = outs[0][:n].detach().mean(0)  # d, for the running mean
+        if not cfg.phi_target_after_step:  # the HILP code: towards phi before its step
+            polyak_update_(self.target_phi, self.model.features.phi, cfg.phi_tau)
         return loss, {"hilp_v_mean": v_all.detach().mean(),
                       "hilp_adv_mean": adv.mean(),
                       "hilp_accept_prob": (adv >= 0).float().mean()}
 
     def after_feature_step(self) -> None:
-        """Target phi's <- Polyak(phi_tau); running mean <- momentum update with the
-        (pre-step) batch mean of phi_1(s), as the HILP code."""
-        polyak_update_(self.target_phi, self.model.features.phi, self.cfg.phi_tau)
+        """Running mean <- momentum update with the (pre-step) batch mean of phi_1(s), as the
+        HILP code; with ``phi_target_after_step`` also target phi's <- Polyak(phi_tau) here."""
+        if self.cfg.phi_target_after_step:
+            polyak_update_(self.target_phi, self.model.features.phi, self.cfg.phi_tau)
         mean = self.model.features.running_mean
         m = self.cfg.feature_mean_momentum
         mean.mul_(m).add_(self._phi1_obs_mean, alpha=1.0 - m)

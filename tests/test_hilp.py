@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from types import SimpleNamespace
@@ -186,10 +187,18 @@ def test_registered_with_reference_and_per_domain_defaults():
 def test_update_changes_parameters_and_metrics_are_finite(q_loss, feature_type):
     agent = tiny_agent(q_loss=q_loss, feature_type=feature_type)
     nets = [agent.model.successor_net, agent.model.features, agent.model.actor,
-            agent.target_successor, agent.target_phi]
+            agent.target_successor]
+    phi_before = copy.deepcopy(agent.model.features.phi).state_dict()
+    target_before = copy.deepcopy(agent.target_phi).state_dict()
     check_update(agent, make_batch(), nets,
                  {"sf_loss", "feature_loss", "hilp_v_mean", "hilp_adv_mean", "actor_loss",
                   "Q_mean"})
+    # target phi's moved towards the pre-step phi's (the HILP code's order): zero-initialised
+    # biases and LayerNorm parameters equal on both sides stay as they were
+    tau = agent.cfg.phi_tau
+    for key, value in agent.target_phi.state_dict().items():
+        expected = (1 - tau) * target_before[key] + tau * phi_before[key]
+        assert torch.allclose(value, expected, atol=1e-7), key
 
 
 def test_same_seed_save_load_and_global_rng():
@@ -214,3 +223,21 @@ def test_model_alone_loads_from_agent_checkpoint():
     assert torch.equal(model.act(obs, zs), agent.act(obs, zs))
     diag = agent.value_diagnostics(obs[:4], make_batch().action[:4], obs[:6], obs[:10], z)
     assert diag["M"].shape == (24,) and diag["Q"].shape == (10,)
+
+
+def same_state(a: torch.nn.Module, b: torch.nn.Module) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(),
+                                                 b.state_dict().values(), strict=True))
+
+
+def test_phi_target_switches_change_only_the_target_phis():
+    code, copied = tiny_agent(seed=4), tiny_agent(seed=4, phi_target_copy_init=True)
+    assert same_state(code.model, copied.model)  # same online networks either way
+    assert same_state(copied.target_phi, copied.model.features.phi)
+    assert not same_state(code.target_phi, code.model.features.phi)  # independent, as the code
+    before, after = tiny_agent(seed=4), tiny_agent(seed=4, phi_target_after_step=True)
+    before.update(make_batch(), 0)
+    after.update(make_batch(), 0)
+    # this update's targets were read before either Polyak step: online nets agree exactly
+    assert same_state(before.model, after.model)
+    assert not same_state(before.target_phi, after.target_phi)

@@ -64,7 +64,10 @@ def test_min_head_picks_the_lowest_q_head_per_row():
 def test_whitening_matches_pinv():
     phi = torch.randn(64, 8, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     expected = phi @ torch.linalg.pinv(phi.T @ phi / 64)
-    assert torch.allclose(whiten_features(phi), expected, rtol=1e-4, atol=1e-5)
+    assert torch.allclose(whiten_features(phi), expected, rtol=1e-12, atol=1e-12)  # the refs'
+    ridge = whiten_features(phi, ridge=1e-6)  # the sync-free switch: close, not equal
+    assert torch.allclose(ridge, expected, rtol=1e-4, atol=1e-5) and not torch.equal(ridge,
+                                                                                      expected)
 
 
 def test_lstsq_z_recovers_a_linear_reward():

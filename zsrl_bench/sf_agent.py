@@ -34,15 +34,19 @@ from zsrl_bench.networks import ActorNet, ForwardNet, layout, polyak_update_, sq
 # ---------------------------------------------------------------- pure functions
 
 
-def whiten_features(phi: torch.Tensor, ridge: float = 1e-6) -> torch.Tensor:
+def whiten_features(phi: torch.Tensor, ridge: float = 0.0) -> torch.Tensor:
     """phi Cov^-1 with Cov = phi^T phi / N: phi [N, d] -> [N, d] (the SF z mix's embedding).
 
-    The references multiply by pinv(Cov); this solves (Cov + eps I) x = phi^T with
-    eps = ridge * trace(Cov) / d via ``linalg.solve_ex`` (no error check, so no host sync on
-    CUDA). For a well-conditioned Cov the two agree to ~1e-5 relative.
+    ``ridge=0``: phi pinv(Cov), as both references (zero-shot-rl ``agents/sf/agent.py``, HILP
+    ``agent/sf.py``). ``ridge > 0`` solves (Cov + eps I) x = phi^T with
+    eps = ridge * trace(Cov) / d via ``linalg.solve_ex`` instead: no SVD error check, so no host
+    sync on CUDA; for a well-conditioned Cov it differs from pinv by ~ridge relative (1e-6 gives
+    ~1e-5 in the mixed z).
     """
     n, d = phi.shape
     cov = phi.T @ phi / n  # d x d
+    if ridge <= 0.0:
+        return phi @ torch.linalg.pinv(cov)
     eps = ridge * torch.diagonal(cov).mean()
     eye = torch.eye(d, device=phi.device, dtype=phi.dtype)
     return torch.linalg.solve_ex(cov + eps * eye, phi.T)[0].T
@@ -109,6 +113,9 @@ class SFConfig:
     actor_noise_clip: float = 0.3  # the noise is clamped to +-clip before the action clamp
     q_loss: bool = True  # psi loss on Q = psi^T z only (True) or on every feature dim (False)
     grad_clamp: float = 1.0  # element-wise gradient clamp to +-value (0 disables)
+    # z mix whitening: 0 multiplies by pinv(Cov) as the references; > 0 solves with this relative
+    # ridge instead (no host sync on CUDA, ~1e-5 different in the mixed z)
+    whiten_ridge: float = 0.0
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         # small nets for demos and laptop runs; same losses and rates
@@ -238,8 +245,9 @@ class SFAgentBase(Agent):
     def _sample_z(self, cumulant: torch.Tensor) -> torch.Tensor:
         """Training z's [N, d]: Gaussian on the sphere, rows mixed with whitened cumulants of
         permuted transitions (cumulant [N, d], computed without gradient)."""
+        ridge = self.cfg.whiten_ridge
         return fb_losses.sample_z(cumulant.shape[0], self.z_dim, self.generator,
-                                  mix_obs=cumulant, embed=whiten_features,
+                                  mix_obs=cumulant, embed=lambda phi: whiten_features(phi, ridge),
                                   mix_ratio=self.cfg.z_mix_ratio)
 
     def _update_successor(self, batch: Batch, z: torch.Tensor,
