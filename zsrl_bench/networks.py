@@ -73,10 +73,11 @@ def orthogonal_init_(module: nn.Module) -> nn.Module:
     return module
 
 
-def sqrt_d_normalize(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+def sqrt_d_normalize(x: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     """Rescale the last dim to norm sqrt(d): [..., d] -> [..., d].
 
-    A zero vector stays zero (the norm is clamped at ``eps``), so no NaN appears.
+    A zero vector stays zero (the norm is clamped at ``eps``, 1e-12 as ``F.normalize`` in the
+    references), so no NaN appears.
     """
     d = x.shape[-1]
     return math.sqrt(d) * torch.nn.functional.normalize(x, dim=-1, eps=eps)
