@@ -18,7 +18,7 @@ $(BIN)/zsrl: pyproject.toml
 setup: $(BIN)/zsrl
 
 demo: setup
-	$(BIN)/python -m zsrl_bench.demo
+	$(BIN)/python -m zsrl_bench.cli.demo
 
 test: setup
 	$(BIN)/python -m pytest -q

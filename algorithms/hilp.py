@@ -22,10 +22,10 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from zsrl_bench.batch import Batch
-from zsrl_bench.networks import mlp, orthogonal_init_, polyak_update_
-from zsrl_bench.registry import register
-from zsrl_bench.sf_agent import SFAgentBase, SFConfig, SFModel
+from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
+from zsrl_bench.agents.registry import register
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.nets.layers import mlp, orthogonal_init_, polyak_update_
 
 
 def hilp_value(phi_s: torch.Tensor, phi_g: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """MCFB: measure-conservative forward-backward representations (Jeen et al. 2023).
 
-FB (``zsrl_bench.fb_agent``) plus a CQL-style penalty on the successor measure M = F^T B(s'): at
+FB (``algorithms/fb.py``) plus a CQL-style penalty (the conservative base of
+``algorithms/conservative_fb.py``) on the successor measure M = F^T B(s'): at
 S = 12 action samples per state (6 uniform at s, 2 from pi(s, z), 2 from pi(s', z) evaluated as
 F(s', a', z), the dataset action twice),
 
@@ -16,10 +17,13 @@ from dataclasses import dataclass
 
 import torch
 
-from zsrl_bench import fb_losses
-from zsrl_bench.batch import Batch
-from zsrl_bench.fb_agent import ConservativeFBAgent, ConservativeFBConfig
-from zsrl_bench.registry import register
+from algorithms.conservative_fb import (
+    ConservativeFBAgent,
+    ConservativeFBConfig,
+    logsumexp_penalty,
+)
+from zsrl_bench.agents.registry import register
+from zsrl_bench.data.batch import Batch
 
 
 @dataclass
@@ -38,4 +42,4 @@ class MCFBAgent(ConservativeFBAgent):
         B keeps its gradient here, as in zero-shot-rl (the same B(s') as the FB loss).
         """
         m_samples = torch.einsum("ksnd,md->ksnm", f_samples, b)  # k x S x N x N
-        return fb_losses.logsumexp_penalty(m_samples, m_mat), m_samples.detach().mean()
+        return logsumexp_penalty(m_samples, m_mat), m_samples.detach().mean()

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import torch
 
-from zsrl_bench import fb_losses
-from zsrl_bench.batch import Batch
-from zsrl_bench.networks import BackwardNet
-from zsrl_bench.registry import register
-from zsrl_bench.sf_agent import SFAgentBase, SFConfig, SFModel
+from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
+from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents.registry import register
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.nets.forward_backward import StateEmbedding
 
 
 def laplacian_loss(phi: torch.Tensor, next_phi: torch.Tensor, per_dim: bool = True
@@ -54,8 +54,9 @@ class SFLAPModel(SFModel):
     def __init__(self, cfg: SFLAPConfig, obs_dim: int, action_dim: int) -> None:
         super().__init__(cfg, obs_dim, action_dim)
         # zero-shot-rl's LaplacianFeatures: AbstractMLP(layernorm=True), default init
-        self.features = BackwardNet(obs_dim, cfg.z_dim, cfg.phi_hidden_dim, cfg.phi_hidden_layers,
-                                    normalize=True, layernorm_tanh_first=True)
+        self.features = StateEmbedding(obs_dim, cfg.z_dim, cfg.phi_hidden_dim,
+                                       cfg.phi_hidden_layers, normalize=True,
+                                       layernorm_tanh_first=True)
 
 
 @register("sf_lap", SFLAPConfig, "Successor features on Laplacian features (Touati et al. 2023)")

@@ -1,6 +1,7 @@
 """VCFB: value-conservative forward-backward representations (Jeen et al. 2023).
 
-FB (``zsrl_bench.fb_agent``) plus a CQL-style penalty on Q = F^T z: at S = 12 action samples per
+FB (``algorithms/fb.py``) plus a CQL-style penalty (the conservative base of
+``algorithms/conservative_fb.py``) on Q = F^T z: at S = 12 action samples per
 state (6 uniform at s, 2 from pi(s, z), 2 from pi(s', z) evaluated as F(s', a', z), the dataset
 action twice),
 
@@ -15,10 +16,14 @@ from dataclasses import dataclass
 
 import torch
 
-from zsrl_bench import fb_losses
-from zsrl_bench.batch import Batch
-from zsrl_bench.fb_agent import ConservativeFBAgent, ConservativeFBConfig
-from zsrl_bench.registry import register
+from algorithms.conservative_fb import (
+    ConservativeFBAgent,
+    ConservativeFBConfig,
+    logsumexp_penalty,
+)
+from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents.registry import register
+from zsrl_bench.data.batch import Batch
 
 
 @dataclass
@@ -35,4 +40,4 @@ class VCFBAgent(ConservativeFBAgent):
         """f_samples [k, S, N, d], f [k, N, d], z [N, d] -> (penalty, mean sampled Q)."""
         q_samples = torch.einsum("ksnd,nd->ksn", f_samples, z)  # k x S x N
         q_data = fb_losses.q_from_f(f, z)  # k x N
-        return fb_losses.logsumexp_penalty(q_samples, q_data), q_samples.detach().mean()
+        return logsumexp_penalty(q_samples, q_data), q_samples.detach().mean()

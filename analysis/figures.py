@@ -28,7 +28,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from analysis.scores import PROTOCOLS  # noqa: E402
 from analysis.tables import display, display_method, ordered, paper_order  # noqa: E402
-from zsrl_bench.atomic import atomic_open  # noqa: E402
+from zsrl_bench.core.atomic import atomic_open  # noqa: E402
 
 PANEL_TITLES = {"best": "best evaluation (optimistic)", "last": "last evaluation"}
 FORMATS = ("png", "pdf")

@@ -28,9 +28,9 @@ from analysis.store import (
     read_diagnostics,
     save_store,
 )
-from zsrl_bench.atomic import write_text
-from zsrl_bench.errors import UserError
-from zsrl_bench.runs import now
+from zsrl_bench.core.atomic import write_text
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.records.runs import now
 
 Cell = tuple[str, str, str, str, int]
 

@@ -34,9 +34,9 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import yaml
 
-from zsrl_bench.atomic import atomic_open
-from zsrl_bench.errors import UserError
-from zsrl_bench.train import TrainConfig, regime
+from zsrl_bench.core.atomic import atomic_open
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.training.trainer import TrainConfig, regime
 
 CELL = ["method", "domain", "dataset", "regime"]  # what a table cell pools over seeds
 RUN_KEY = [*CELL, "seed"]  # one run of a grid

@@ -22,7 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, WHOLE
-from zsrl_bench.atomic import write_text
+from zsrl_bench.core.atomic import write_text
 
 PAPER_CSV = Path(__file__).with_name("paper_results.csv")
 # regime: (main table, appendix table, data) of the paper

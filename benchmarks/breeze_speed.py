@@ -30,8 +30,8 @@ from torch.profiler import ProfilerActivity, profile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from algorithms.breeze import BreezeAgent, BreezeConfig  # noqa: E402
-from zsrl_bench.batch import Batch  # noqa: E402
+from algorithms.breeze.agent import BreezeAgent, BreezeConfig  # noqa: E402
+from zsrl_bench.data.batch import Batch  # noqa: E402
 
 DIMS = {"walker": (24, 6), "quadruped": (78, 12), "jaco": (42, 9)}
 PHASES = ("representation", "value", "policy", "sampling", "sample_z", "targets")
@@ -65,8 +65,8 @@ def build_config(args: argparse.Namespace) -> BreezeConfig:
 def time_updates(agent: BreezeAgent, batches: list[Batch], device: torch.device) -> float:
     sync(device)
     began = time.perf_counter()
-    for step, batch in enumerate(batches):
-        agent.update(batch, step)
+    for _step, batch in enumerate(batches):
+        agent.update(batch)
     sync(device)
     return time.perf_counter() - began
 

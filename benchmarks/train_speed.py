@@ -30,12 +30,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from zsrl_bench import registry  # noqa: E402
-from zsrl_bench.batch import Batch  # noqa: E402
-from zsrl_bench.config import parse  # noqa: E402
+from zsrl_bench.agents import registry  # noqa: E402
+from zsrl_bench.core.config import parse  # noqa: E402
+from zsrl_bench.data.batch import Batch  # noqa: E402
 from zsrl_bench.envs import get_domain  # noqa: E402
-from zsrl_bench.networks import sqrt_d_normalize  # noqa: E402
-from zsrl_bench.train import TrainConfig, algorithm_config  # noqa: E402
+from zsrl_bench.nets.layers import sqrt_d_normalize  # noqa: E402
+from zsrl_bench.training.trainer import TrainConfig, algorithm_config  # noqa: E402
 
 DOMAIN = "walker"
 EPISODE_ROWS = 1001  # rows per synthetic episode (T + 1, as ExORL walker)
@@ -100,17 +100,22 @@ def peak_memory_mib(device: torch.device) -> tuple[float, str]:
 
 def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
               device: torch.device) -> dict[str, Any]:
-    from zsrl_bench.evaluate import evaluate
+    from zsrl_bench.training.evaluate import evaluate, make_eval_envs, rollout
 
-    tasks = get_domain(DOMAIN).spec.tasks
+    tasks = list(get_domain(DOMAIN).spec.tasks)
     g = torch.Generator().manual_seed(seed)
     z_by_task = {t: sqrt_d_normalize(torch.randn(z_dim, generator=g)).to(device) for t in tasks}
-    out: dict[str, Any] = {"tasks": list(tasks), "episodes_per_task": episodes}
-    for key, one_at_a_time in (("batched_s", False), ("one_at_a_time_s", True)):
-        began = time.perf_counter()
-        evaluate(agent, DOMAIN, z_by_task, episodes, seed, 0, device, one_at_a_time=one_at_a_time)
-        _sync(device)
-        out[key] = round(time.perf_counter() - began, 2)
+    out: dict[str, Any] = {"tasks": tasks, "episodes_per_task": episodes}
+    began = time.perf_counter()
+    evaluate(agent, DOMAIN, z_by_task, episodes, seed, 0, device)  # all envs in one act call
+    _sync(device)
+    out["batched_s"] = round(time.perf_counter() - began, 2)
+    began = time.perf_counter()  # the references' way: one env, one act call per step
+    envs, owners = make_eval_envs(DOMAIN, tasks, episodes, seed, 0)
+    for env, owner in zip(envs, owners, strict=True):
+        rollout(agent, [env], z_by_task[tasks[owner]][None], device)
+    _sync(device)
+    out["one_at_a_time_s"] = round(time.perf_counter() - began, 2)
     out["speedup"] = round(out["one_at_a_time_s"] / max(out["batched_s"], 1e-9), 2)
     return out
 
@@ -132,11 +137,11 @@ def bench(cfg: SpeedConfig) -> dict[str, Any]:
     agent.attach_dataset(data)
     batches = synthetic_batches(data, spec.action_dim, cfg.batch_size, device)
     for step in range(cfg.warmup):
-        agent.update(batches[step % N_BATCHES], step)
+        agent.update(batches[step % N_BATCHES])
     _sync(device)
     began = time.perf_counter()
     for step in range(cfg.steps):
-        metrics = agent.update(batches[step % N_BATCHES], cfg.warmup + step)
+        metrics = agent.update(batches[step % N_BATCHES])
     _sync(device)
     elapsed = time.perf_counter() - began
     finite = all(bool(torch.isfinite(v)) for v in metrics.values())

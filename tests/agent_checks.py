@@ -9,8 +9,8 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from zsrl_bench.agent import Agent
-from zsrl_bench.batch import Batch
+from zsrl_bench.agents.protocol import Agent
+from zsrl_bench.data.batch import Batch
 
 OBS_DIM, ACTION_DIM = 5, 2
 EPISODE = 16  # episode length of the fake dataset behind :func:`fake_dataset`
@@ -85,7 +85,7 @@ def check_update(agent: Agent, batch: Batch, nets: list[torch.nn.Module],
                  expected_metrics: set[str]) -> dict[str, torch.Tensor]:
     """One update changes every parameter of ``nets``; metrics are finite, detached, 0-dim."""
     before = [p.detach().clone() for net in nets for p in net.parameters()]
-    metrics = agent.update(batch, step=0)
+    metrics = agent.update(batch)
     after = [p.detach() for net in nets for p in net.parameters()]
     unchanged = [i for i, (a, b) in enumerate(zip(before, after, strict=True)) if torch.equal(a, b)]
     assert not unchanged, f"parameters {unchanged} did not change"
@@ -99,7 +99,7 @@ def check_update(agent: Agent, batch: Batch, nets: list[torch.nn.Module],
 def check_same_seed_bit_identical(factory: Callable[[int], Agent], batch: Batch) -> None:
     """Two agents with one seed are bit-identical after 3 updates; another seed differs."""
     agents = [new_agent(factory, 7) for _ in range(2)]
-    metrics = [[a.update(batch, step) for step in range(3)] for a in agents]
+    metrics = [[a.update(batch) for step in range(3)] for a in agents]
     for p, q in zip(tensors_of(agents[0].state_dict()), tensors_of(agents[1].state_dict()),
                     strict=True):
         assert torch.equal(p, q)
@@ -112,14 +112,14 @@ def check_same_seed_bit_identical(factory: Callable[[int], Agent], batch: Batch)
 def check_save_load(factory: Callable[[int], Agent], batch: Batch) -> None:
     """save -> load gives identical actions and an identical next update."""
     agent = new_agent(factory, 1)
-    for step in range(2):
-        agent.update(batch, step)
+    for _step in range(2):
+        agent.update(batch)
     restored = new_agent(factory, 99)
     restored.load_state_dict(roundtrip(agent.state_dict()))
     z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
     z = z.expand(len(batch), -1)
     assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
-    m1, m2 = agent.update(batch, 2), restored.update(batch, 2)
+    m1, m2 = agent.update(batch), restored.update(batch)
     assert all(torch.equal(m1[k], m2[k]) for k in m1)
     for p, q in zip(tensors_of(agent.state_dict()), tensors_of(restored.state_dict()),
                     strict=True):

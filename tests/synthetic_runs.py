@@ -21,9 +21,9 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from zsrl_bench.config import to_dict
-from zsrl_bench.runs import RunRecord
-from zsrl_bench.train import TrainConfig, summarize
+from zsrl_bench.core.config import to_dict
+from zsrl_bench.records.runs import RunRecord
+from zsrl_bench.training.trainer import TrainConfig, summarize
 
 DOMAIN_TASKS = {"walker": ("stand", "walk", "run", "flip"),
                 "quadruped": ("stand", "walk", "run", "jump"),

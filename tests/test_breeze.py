@@ -13,7 +13,7 @@ import pytest
 import torch
 from torch import nn
 
-from algorithms.breeze import (
+from algorithms.breeze.agent import (
     BreezeAgent,
     BreezeConfig,
     BreezeModel,
@@ -22,14 +22,15 @@ from algorithms.breeze import (
     freg_target,
     rejection_sample,
 )
+from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBackwardNet
+from algorithms.breeze.diffusion import DiffusionPolicy
+from algorithms.breeze.hparams import FULL, SMALL, breeze_hparams
 from tests.toy_mdp import TASKS, random_policy_return, toy_dataset, train, zero_shot_return
-from zsrl_bench.attention_nets import AttentionForwardNet, TransformerBackwardNet
-from zsrl_bench.batch import Batch
-from zsrl_bench.breeze_hparams import FULL, SMALL, breeze_hparams
-from zsrl_bench.diffusion import DiffusionPolicy
-from zsrl_bench.networks import BackwardNet, ForwardNet, sqrt_d_normalize
-from zsrl_bench.registry import _REGISTRY
-from zsrl_bench.train import TrainConfig, Trainer, algorithm_config
+from zsrl_bench.agents.registry import _REGISTRY
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.nets.forward_backward import ForwardNet, StateEmbedding
+from zsrl_bench.nets.layers import sqrt_d_normalize
+from zsrl_bench.training.trainer import TrainConfig, Trainer, algorithm_config
 
 OBS_DIM, ACTION_DIM = 5, 2
 
@@ -266,7 +267,7 @@ def test_optimizers_and_lr_schedule_follow_the_official_code():
     assert group["fused"] and agent.value_optimizer.param_groups[0]["lr"] == 3e-4
     cfg = tiny_config(lr_f=1e-4, lr_b=1e-4)
     agent = BreezeAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=0)
-    lrs = [float(agent.update(make_batch(), step)["lr_fb"]) for step in range(6)]
+    lrs = [float(agent.update(make_batch())["lr_fb"]) for step in range(6)]
     # cosine warm restarts stepped every update, T_0 = 5: 1e-5 + 4.5e-5 (1 + cos(pi t / 5))
     assert lrs[0] == pytest.approx(9.1406e-5, rel=1e-4)
     assert lrs[3] == pytest.approx(1.8594e-5, rel=1e-4)
@@ -284,15 +285,15 @@ def test_update_changes_parameters_metrics_finite_and_acts(overrides):
     agent = make_agent(**overrides)
     if not overrides.get("fb_enhancement", True):
         assert isinstance(agent.model.forward_net, ForwardNet)
-        assert isinstance(agent.model.backward_net, BackwardNet)
+        assert isinstance(agent.model.backward_net, StateEmbedding)
     else:
         assert isinstance(agent.model.forward_net, AttentionForwardNet)
     assert isinstance(agent.model.policy, DiffusionPolicy) == \
         (overrides.get("policy", "diffusion") == "diffusion")
     before = params_of(agent)
-    metrics = agent.update(make_batch(), step=0)
+    metrics = agent.update(make_batch())
     # FiLM starts at zero, so the blocks' LayerNorms get their first gradient in update 2
-    metrics = agent.update(make_batch(seed=1), step=1)
+    metrics = agent.update(make_batch(seed=1))
     after = params_of(agent)
     assert all(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
     expected = {"fb_loss", "ortho_loss", "freg_loss", "v_loss", "actor_loss", "M_diag",
@@ -315,7 +316,7 @@ def test_same_seed_is_bit_identical_and_global_rng_untouched():
     expected = torch.rand(3)
     torch.manual_seed(123)
     agents = [make_agent(seed=7) for _ in range(2)]
-    metrics = [[a.update(batch, step) for step in range(3)] for a in agents]
+    metrics = [[a.update(batch) for step in range(3)] for a in agents]
     assert torch.equal(torch.rand(3), expected)  # init and dropout left the global RNG alone
     for p, q in zip(params_of(agents[0]), params_of(agents[1]), strict=True):
         assert torch.equal(p, q)
@@ -327,14 +328,14 @@ def test_same_seed_is_bit_identical_and_global_rng_untouched():
 def test_save_load_gives_identical_actions_and_updates():
     batch = make_batch()
     agent = make_agent(seed=1)
-    for step in range(2):
-        agent.update(batch, step)
+    for _step in range(2):
+        agent.update(batch)
     restored = BreezeAgent(tiny_config(), OBS_DIM, ACTION_DIM, "cpu", seed=99)  # no stats set
     restored.load_state_dict(roundtrip(agent.state_dict()))
     assert torch.equal(restored.model.obs_scale, torch.full((OBS_DIM,), 2.0 + 1e-5))
     z = agent.infer_z_from_goal(batch.obs[0]).expand(len(batch), -1)
     assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
-    m1, m2 = agent.update(batch, 2), restored.update(batch, 2)
+    m1, m2 = agent.update(batch), restored.update(batch)
     assert all(torch.equal(m1[k], m2[k]) for k in m1)
     for p, q in zip(params_of(agent), params_of(restored), strict=True):
         assert torch.equal(p, q)
@@ -343,7 +344,7 @@ def test_save_load_gives_identical_actions_and_updates():
 def test_model_alone_acts_from_agent_checkpoint():
     cfg = tiny_config()
     agent = make_agent(seed=2)
-    agent.update(make_batch(), 0)
+    agent.update(make_batch())
     model = BreezeModel(cfg, OBS_DIM, ACTION_DIM)
     model.load_state_dict(roundtrip(agent.state_dict())["model"])
     obs = make_batch().obs
@@ -401,7 +402,7 @@ def test_inference_and_diagnostics():
 
 def test_grad_clamp_and_policy_step_touches_only_the_policy():
     agent = make_agent(seed=5, grad_clamp=1e-4)
-    agent.update(make_batch(), 0)
+    agent.update(make_batch())
     m = agent.model
     clamped = list(m.forward_net.parameters()) + list(m.backward_net.parameters()) + \
         list(agent.online_policy.parameters())
@@ -486,10 +487,13 @@ def test_trainer_resume_matches_uninterrupted(tmp_path: Path, monkeypatch: pytes
     trainer = Trainer(config("resumed"))
     original = trainer.spec.agent_cls.update
 
-    def crash_at_8(self, batch, step):
-        if step == 8:
+    calls = []
+
+    def crash_at_8(self, batch):
+        calls.append(batch)
+        if len(calls) == 8:  # update 8 of a run that starts at step 1
             raise KeyboardInterrupt
-        return original(self, batch, step)
+        return original(self, batch)
 
     monkeypatch.setattr(trainer.spec.agent_cls, "update", crash_at_8)
     with pytest.raises(KeyboardInterrupt):

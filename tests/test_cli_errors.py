@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zsrl_bench.cli import main
+from zsrl_bench.cli.app import main
 from zsrl_bench.data import exorl
 from zsrl_bench.data.exorl import episode_files, read_episode, write_episode
 

@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from zsrl_bench.diffusion import DiffusionPolicy, NoisePredictor, vp_beta_schedule
+from algorithms.breeze.diffusion import DiffusionPolicy, NoisePredictor, vp_beta_schedule
 
 
 @pytest.fixture(autouse=True)

@@ -10,14 +10,14 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from zsrl_bench.cli import main
+from zsrl_bench.cli.app import main
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.data import collect as collect_module
 from zsrl_bench.data.collect import checkpoint_path, collect
 from zsrl_bench.data.dataset import load_raw
 from zsrl_bench.data.exorl import KEYS, episode_files, episode_index, read_episode
 from zsrl_bench.data.policies import make_policy
 from zsrl_bench.envs import get_domain
-from zsrl_bench.errors import UserError
 from zsrl_bench.explore.backbone import EpisodeReplay
 from zsrl_bench.explore.diayn import Discriminator, diayn_reward, discriminator_loss
 from zsrl_bench.explore.particle import (

@@ -10,9 +10,10 @@ import pytest
 import torch
 
 from algorithms.fb import FBAgent, FBConfig, FBModel
-from zsrl_bench import fb_losses
-from zsrl_bench.batch import Batch
-from zsrl_bench.registry import _REGISTRY
+from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents.actor import deterministic_actor_step
+from zsrl_bench.agents.registry import _REGISTRY
+from zsrl_bench.data.batch import Batch
 
 OBS_DIM, ACTION_DIM = 5, 2
 
@@ -143,7 +144,7 @@ def test_update_changes_parameters_and_metrics_are_finite_tensors(q_loss, arch):
     second_layer = agent.model.forward_net.obs_action_embed[1]
     assert isinstance(second_layer, torch.nn.LayerNorm) == (arch == "controllable_agent")
     before = params_of(agent)
-    metrics = agent.update(make_batch(), step=0)
+    metrics = agent.update(make_batch())
     after = params_of(agent)
     assert all(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
     expected = {"fb_loss", "ortho_loss", "actor_loss", "M_diag", "M_offdiag", "B_norm", "Q_mean"}
@@ -157,7 +158,7 @@ def test_update_changes_parameters_and_metrics_are_finite_tensors(q_loss, arch):
 def test_same_seed_is_bit_identical_after_three_updates():
     batch = make_batch()
     agents = [FBAgent(tiny_config(), OBS_DIM, ACTION_DIM, "cpu", seed=7) for _ in range(2)]
-    metrics = [[a.update(batch, step) for step in range(3)] for a in agents]
+    metrics = [[a.update(batch) for step in range(3)] for a in agents]
     for p, q in zip(params_of(agents[0]), params_of(agents[1]), strict=True):
         assert torch.equal(p, q)
     assert all(torch.equal(metrics[0][-1][k], metrics[1][-1][k]) for k in metrics[0][-1])
@@ -176,13 +177,13 @@ def test_init_does_not_touch_global_rng():
 def test_save_load_gives_identical_actions_and_updates():
     batch, cfg = make_batch(), tiny_config()
     agent = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=1)
-    for step in range(2):
-        agent.update(batch, step)
+    for _step in range(2):
+        agent.update(batch)
     restored = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=99)
     restored.load_state_dict(roundtrip(agent.state_dict()))
     z = agent.infer_z_from_goal(batch.obs[0]).expand(len(batch), -1)
     assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
-    m1, m2 = agent.update(batch, 2), restored.update(batch, 2)
+    m1, m2 = agent.update(batch), restored.update(batch)
     assert all(torch.equal(m1[k], m2[k]) for k in m1)
     for p, q in zip(params_of(agent), params_of(restored), strict=True):
         assert torch.equal(p, q)
@@ -226,12 +227,14 @@ def test_inference_and_diagnostics_shapes():
 def test_grad_clamp_bounds_every_gradient():
     cfg = tiny_config(grad_clamp=1e-4)
     agent = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=4)
-    agent.update(make_batch(), 0)
+    agent.update(make_batch())
     fb_params = list(agent.model.forward_net.parameters()) + \
         list(agent.model.backward_net.parameters())
     for p in fb_params + list(agent.model.actor.parameters()):
         assert p.grad is not None and p.grad.abs().max() <= 1e-4
     # the actor step computes no weight gradients for F
     agent.fb_optimizer.zero_grad(set_to_none=True)
-    agent._update_actor(make_batch().obs, torch.randn(32, cfg.z_dim))
+    m = agent.model
+    deterministic_actor_step(m.actor, m.forward_net, agent.actor_optimizer, make_batch().obs,
+                             torch.randn(32, cfg.z_dim), 0.2, 0.3, agent.generator, 1e-4)
     assert all(p.grad is None for p in agent.model.forward_net.parameters())

@@ -10,10 +10,10 @@ import pytest
 
 from zsrl_bench import cli
 from zsrl_bench.data.collect import collect
-from zsrl_bench.grid import cells, load_grid
-from zsrl_bench.launch import EXIT_LOCKED, cell_state, launch_local, launch_slurm
-from zsrl_bench.lock import RunLock, RunLocked, is_locked
-from zsrl_bench.runs import RunRecord
+from zsrl_bench.launch.grid import cells, load_grid
+from zsrl_bench.launch.runner import EXIT_LOCKED, cell_state, launch_local, launch_slurm
+from zsrl_bench.records.lock import RunLock, RunLocked, is_locked
+from zsrl_bench.records.runs import RunRecord
 
 GRID = """
 name: tiny
@@ -68,8 +68,8 @@ def test_cell_command_reproduces_config(grid_file: Path, tmp_path: Path, data_ro
     cell = fb_cells(grid_file, tmp_path, data_root)[1]
     argv = cell.argv()
     assert "seed=1" in argv and "preset=tiny" in argv and "tasks=[stand]" in argv
-    from zsrl_bench.config import parse
-    from zsrl_bench.train import TrainConfig
+    from zsrl_bench.core.config import parse
+    from zsrl_bench.training.trainer import TrainConfig
 
     assert parse(TrainConfig, argv) == cell.config
 

@@ -24,9 +24,9 @@ from tests.agent_checks import (
     one_thread,  # noqa: F401 (fixture)
     roundtrip,
 )
-from zsrl_bench.batch import Batch
-from zsrl_bench.registry import _REGISTRY
-from zsrl_bench.train import TrainConfig, algorithm_config
+from zsrl_bench.agents.registry import _REGISTRY
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.training.trainer import TrainConfig, algorithm_config
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -110,7 +110,7 @@ def test_update_without_dataset_raises():
     cfg = HILPConfig(**HILPConfig.PRESETS["tiny"])
     agent = HILPAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", 0)
     with pytest.raises(RuntimeError, match="attach_dataset"):
-        agent.update(make_batch(), 0)
+        agent.update(make_batch())
 
 
 # ---------------------------------------------------------------- features and z
@@ -121,7 +121,7 @@ def test_running_mean_and_centred_cumulant():
     batch = make_batch()
     with torch.no_grad():
         phi1_obs = agent.model.features.phi[0](batch.obs)
-    agent.update(batch, 0)
+    agent.update(batch)
     mean = agent.model.features.running_mean
     assert torch.allclose(mean, 0.005 * phi1_obs.mean(0), atol=1e-6)
     with torch.no_grad():
@@ -211,7 +211,7 @@ def test_same_seed_save_load_and_global_rng():
 
 def test_model_alone_loads_from_agent_checkpoint():
     agent = tiny_agent(seed=2)
-    agent.update(make_batch(), 0)  # a nonzero running mean must travel with the model
+    agent.update(make_batch())  # a nonzero running mean must travel with the model
     model = HILPModel(agent.cfg, OBS_DIM, ACTION_DIM)
     model.load_state_dict(roundtrip(agent.state_dict())["model"])
     obs = make_batch().obs
@@ -236,8 +236,8 @@ def test_phi_target_switches_change_only_the_target_phis():
     assert same_state(copied.target_phi, copied.model.features.phi)
     assert not same_state(code.target_phi, code.model.features.phi)  # independent, as the code
     before, after = tiny_agent(seed=4), tiny_agent(seed=4, phi_target_after_step=True)
-    before.update(make_batch(), 0)
-    after.update(make_batch(), 0)
+    before.update(make_batch())
+    after.update(make_batch())
     # this update's targets were read before either Polyak step: online nets agree exactly
     assert same_state(before.model, after.model)
     assert not same_state(before.target_phi, after.target_phi)

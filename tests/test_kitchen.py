@@ -12,14 +12,15 @@ import pytest
 import torch
 
 from zsrl_bench import cli
+from zsrl_bench.agents.protocol import Agent
 from zsrl_bench.data.collect import collect
 from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.data.kitchen_files import load_d4rl, load_minari
 from zsrl_bench.data.relabel import PhysicsRewarder
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.envs import get_domain, kitchen, make_env
-from zsrl_bench.evaluate import evaluate
-from zsrl_bench.train import TrainConfig, Trainer
+from zsrl_bench.training.evaluate import evaluate
+from zsrl_bench.training.trainer import TrainConfig, Trainer
 
 SPEC = kitchen.SPEC
 OURS_FROM_59 = list(range(0, 9)) + list(range(18, 39))  # robot qpos + object qpos
@@ -250,8 +251,10 @@ def test_kitchen_collect_random_writes_exorl_episodes(tmp_path: Path) -> None:
     assert load_dataset_raw("local", "kitchen", "random", tmp_path, SPEC).num_episodes == 1
 
 
-class GoalStub:
+class GoalStub(Agent):
     """An agent with per-step goal z: records what it was asked."""
+
+    goal_z_per_step = True
 
     def __init__(self) -> None:
         self.calls: list[torch.Tensor] = []
@@ -264,7 +267,7 @@ class GoalStub:
         return torch.zeros(obs.shape[0], 9)
 
 
-def test_kitchen_per_step_goal_z_for_agents_that_define_it() -> None:
+def test_kitchen_per_step_goal_z_for_agents_that_declare_it() -> None:
     agent = GoalStub()
     goal = torch.as_tensor(kitchen.goal_observation("mixed", np.zeros(30)))
     (result,) = evaluate(agent, "kitchen", {"mixed": torch.zeros(2)}, 1, seed=0, step=0,

@@ -8,12 +8,10 @@ import pytest
 import torch
 from torch import nn
 
-from zsrl_bench.networks import (
-    ActorNet,
-    BackwardNet,
+from zsrl_bench.nets.forward_backward import ActorNet, ForwardNet, StateEmbedding
+from zsrl_bench.nets.layers import (
     EnsembleLinear,
     EnsembleMLP,
-    ForwardNet,
     clipped_gaussian_sample,
     mlp,
     orthogonal_init_,
@@ -99,12 +97,12 @@ def test_polyak_update_values():
 def test_forward_backward_actor_shapes():
     torch.manual_seed(0)
     f = ForwardNet(5, 2, 4, hidden_dim=16, preprocessor_dims=(16, 8), n_heads=3)
-    b = BackwardNet(5, 4, hidden_dim=16)
+    b = StateEmbedding(5, 4, hidden_dim=16)
     actor = ActorNet(5, 2, 4, hidden_dim=16, preprocessor_dims=(16, 8))
     obs, action, z = torch.randn(7, 5), torch.rand(7, 2) * 2 - 1, torch.randn(7, 4)
     assert f(obs, action, z).shape == (3, 7, 4)
     assert torch.allclose(b(obs).norm(dim=-1), torch.full((7,), 2.0), atol=1e-5)
-    assert BackwardNet(5, 4, 16, normalize=False)(obs).shape == (7, 4)
+    assert StateEmbedding(5, 4, 16, normalize=False)(obs).shape == (7, 4)
     mean = actor(obs, z)
     assert mean.shape == (7, 2) and mean.abs().max() < 1
 

@@ -20,14 +20,15 @@ import pytest
 import torch
 from torch import nn
 
-from algorithms.breeze import BreezeAgent, BreezeConfig, BreezeModel
+from algorithms.breeze.agent import BreezeAgent, BreezeConfig, BreezeModel
+from algorithms.breeze.attention_nets import RMSNorm
+from algorithms.fb import FBConfig, FBModel
 from algorithms.hilp import HILPConfig, HILPModel
 from algorithms.sf_lap import SFLAPConfig, SFLAPModel
-from zsrl_bench.attention_nets import RMSNorm
-from zsrl_bench.batch import Batch
-from zsrl_bench.fb_agent import FBConfig, FBModel
-from zsrl_bench.networks import LAYOUTS, EnsembleLinear, layout, mlp
-from zsrl_bench.registry import _REGISTRY, load_plugins
+from zsrl_bench.agents.registry import _REGISTRY, load_plugins
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.nets.forward_backward import LAYOUTS, layout
+from zsrl_bench.nets.layers import EnsembleLinear, mlp
 
 OBS, ACT = 24, 6  # walker
 L, R, LN, T = nn.Linear, nn.ReLU, nn.LayerNorm, nn.Tanh
@@ -171,8 +172,8 @@ def updated(cfg: BreezeConfig, steps: int = 2) -> BreezeAgent:
     # a narrow action distribution puts the box [-1, 1] close to the samples (clipping bites)
     agent.set_dataset_stats(torch.zeros(5), torch.ones(5), torch.full((2,), 0.8),
                             torch.full((2,), 0.1))
-    for step in range(steps):
-        agent.update(batch(), step)
+    for _step in range(steps):
+        agent.update(batch())
     return agent
 
 

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from zsrl_bench import cli, registry
+from zsrl_bench import cli
+from zsrl_bench.agents import registry
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.collect import collect
-from zsrl_bench.errors import UserError
-from zsrl_bench.train import TrainConfig, Trainer
+from zsrl_bench.training.trainer import TrainConfig, Trainer
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

@@ -14,7 +14,7 @@ from analysis.report import build_report
 from analysis.store import load_store, read_diagnostics
 from tests.synthetic_runs import write_grid, write_run
 from tests.test_scores import hand_grid
-from zsrl_bench.errors import UserError
+from zsrl_bench.core.errors import UserError
 
 
 @pytest.fixture

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from algorithms.sf_lap import SFLAPAgent, SFLAPConfig, SFLAPModel, laplacian_loss
+from algorithms.successor_features import lstsq_z, min_head, successor_loss, whiten_features
 from tests.agent_checks import (
     ACTION_DIM,
     OBS_DIM,
@@ -20,8 +21,7 @@ from tests.agent_checks import (
     one_thread,  # noqa: F401 (fixture)
     roundtrip,
 )
-from zsrl_bench.registry import _REGISTRY
-from zsrl_bench.sf_agent import lstsq_z, min_head, successor_loss, whiten_features
+from zsrl_bench.agents.registry import _REGISTRY
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

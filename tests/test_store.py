@@ -20,7 +20,7 @@ from analysis.store import (
     save_store,
 )
 from tests.synthetic_runs import run_dir, write_grid, write_run
-from zsrl_bench.errors import UserError
+from zsrl_bench.core.errors import UserError
 
 
 @pytest.fixture
@@ -136,7 +136,7 @@ def test_read_diagnostics_last_step(tmp_path: Path) -> None:
 def test_real_trainer_record(tmp_path: Path) -> None:
     """A run written by the real trainer (tiny preset) reads as the synthetic ones do."""
     from zsrl_bench.data.collect import collect
-    from zsrl_bench.train import TrainConfig, Trainer
+    from zsrl_bench.training.trainer import TrainConfig, Trainer
 
     collect("walker", "random", 1, tmp_path / "data", seed=0)
     Trainer(TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local",

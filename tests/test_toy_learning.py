@@ -26,7 +26,7 @@ from tests.toy_mdp import (
     train,
     zero_shot_return,
 )
-from zsrl_bench import registry
+from zsrl_bench.agents import registry
 
 _FB_NETS = dict(f_preprocessor_dims=(64, 32), f_hidden_dim=64, b_hidden_dim=64, lr_f=1e-3,
                 lr_b=1e-3)

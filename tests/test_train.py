@@ -13,8 +13,8 @@ import yaml
 
 from zsrl_bench import cli
 from zsrl_bench.data.collect import collect
-from zsrl_bench.runs import RunRecord
-from zsrl_bench.train import TrainConfig, Trainer, summarize
+from zsrl_bench.records.runs import RunRecord
+from zsrl_bench.training.trainer import TrainConfig, Trainer, summarize
 
 
 @pytest.fixture(scope="module")
@@ -84,10 +84,13 @@ def test_resume_after_interruption_matches_uninterrupted(walker_root: Path, tmp_
     trainer = Trainer(tiny_config(walker_root, interrupted))
     original = trainer.spec.agent_cls.update
 
-    def crash_at_35(self, batch, step):
-        if step == 35:
+    calls = []
+
+    def crash_at_35(self, batch):
+        calls.append(batch)
+        if len(calls) == 35:  # the run starts at step 1: this is update 35
             raise KeyboardInterrupt  # like a kill: not an ordinary failure
-        return original(self, batch, step)
+        return original(self, batch)
 
     monkeypatch.setattr(trainer.spec.agent_cls, "update", crash_at_35)
     with pytest.raises(KeyboardInterrupt):
@@ -110,9 +113,12 @@ def test_nan_loss_records_failure_and_exits_nonzero(walker_root: Path, tmp_path:
 
     original = FBAgent.update
 
-    def nan_after_15(self, batch, step):
-        metrics = original(self, batch, step)
-        if step >= 15:
+    calls = []
+
+    def nan_after_15(self, batch):
+        metrics = original(self, batch)
+        calls.append(batch)
+        if len(calls) >= 15:
             metrics["fb_loss"] = torch.tensor(float("nan"))
         return metrics
 

@@ -8,6 +8,7 @@ import math
 import pytest
 import torch
 
+from algorithms.conservative_fb import ConservativeFBConfig, lagrange_alpha_loss, logsumexp_penalty
 from algorithms.mcfb import MCFBAgent, MCFBConfig
 from algorithms.vcfb import VCFBAgent, VCFBConfig
 from tests.agent_checks import (
@@ -20,9 +21,8 @@ from tests.agent_checks import (
     make_batch,
     one_thread,  # noqa: F401 (fixture)
 )
-from zsrl_bench import fb_losses
-from zsrl_bench.fb_agent import ConservativeFBConfig
-from zsrl_bench.registry import _REGISTRY
+from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents.registry import _REGISTRY
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -45,10 +45,10 @@ def test_logsumexp_penalty_on_a_2x3_matrix_by_hand():
     data = torch.tensor([[1.0, 2.0, 3.0]])
     # logsumexp per column: log 2, log(3 + 1) = 2 log 2, 1 + log 2 -> mean (4 log 2 + 1) / 3
     expected = (4 * math.log(2.0) + 1) / 3 - 2.0
-    assert fb_losses.logsumexp_penalty(sampled, data).item() == pytest.approx(expected)
+    assert logsumexp_penalty(sampled, data).item() == pytest.approx(expected)
     # a second head of zeros adds log 2 - 0
     two_heads = torch.cat([sampled, torch.zeros(1, 2, 3)])
-    both = fb_losses.logsumexp_penalty(two_heads, torch.cat([data, torch.zeros(1, 3)]))
+    both = logsumexp_penalty(two_heads, torch.cat([data, torch.zeros(1, 3)]))
     assert both.item() == pytest.approx(expected + math.log(2.0))
 
 
@@ -60,22 +60,22 @@ def test_measure_penalty_includes_the_diagonal():
         sum(math.log(sum(math.exp(m_samples[k, s, i, j]) for s in range(4)))
             for i in range(3) for j in range(3)) / 9 - m_data[k].mean().item()
         for k in range(2))
-    assert fb_losses.logsumexp_penalty(m_samples, m_data).item() == pytest.approx(expected,
+    assert logsumexp_penalty(m_samples, m_data).item() == pytest.approx(expected,
                                                                                    rel=1e-5)
 
 
 def test_alpha_loss_sign():
     # penalty above target: the loss falls as alpha rises (alpha is pushed up), and vice versa
-    assert fb_losses.lagrange_alpha_loss(torch.tensor(2.0), torch.tensor(60.0), 50.0).item() \
+    assert lagrange_alpha_loss(torch.tensor(2.0), torch.tensor(60.0), 50.0).item() \
         == pytest.approx(-10.0)
-    assert fb_losses.lagrange_alpha_loss(torch.tensor(2.0), torch.tensor(40.0), 50.0).item() \
+    assert lagrange_alpha_loss(torch.tensor(2.0), torch.tensor(40.0), 50.0).item() \
         == pytest.approx(10.0)
 
 
 @pytest.mark.parametrize("target,direction", [(-1e3, 1.0), (1e3, -1.0)])
 def test_lagrange_step_moves_alpha_towards_the_target(target, direction):
     agent = tiny_agent("vcfb", target_penalty=target)
-    metrics = agent.update(make_batch(), 0)
+    metrics = agent.update(make_batch())
     # Adam's first step moves log alpha by lr in the direction of the gradient's sign
     assert agent.log_alpha.item() == pytest.approx(direction * agent.cfg.lr_alpha, rel=1e-3)
     assert metrics["alpha"].item() == pytest.approx(math.exp(direction * agent.cfg.lr_alpha))
@@ -83,7 +83,7 @@ def test_lagrange_step_moves_alpha_towards_the_target(target, direction):
 
 def test_fixed_alpha_without_lagrange():
     agent = tiny_agent("mcfb", lagrange=False, alpha=0.25)
-    metrics = agent.update(make_batch(), 0)
+    metrics = agent.update(make_batch())
     assert metrics["alpha"].item() == 0.25 and "alpha_loss" not in metrics
     assert agent.log_alpha.item() == 0.0
 

@@ -17,8 +17,8 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from zsrl_bench.agent import Agent
-from zsrl_bench.batch import Batch
+from zsrl_bench.agents.protocol import Agent
+from zsrl_bench.data.batch import Batch
 
 OBS_DIM = 3  # features (x, sin(pi x), cos(pi x))
 ACTION_DIM = 1
@@ -128,8 +128,8 @@ def train(agent: Agent, data: dict[str, torch.Tensor], n_updates: int, batch_siz
     """Run ``n_updates`` agent updates on batches from ``data``; returns the last metrics."""
     gen = torch.Generator(device=data["obs"].device).manual_seed(seed)
     metrics: dict[str, torch.Tensor] = {}
-    for step in range(n_updates):
-        metrics = agent.update(sample_batch(data, batch_size, gen), step)
+    for _step in range(n_updates):
+        metrics = agent.update(sample_batch(data, batch_size, gen))
     return metrics
 
 

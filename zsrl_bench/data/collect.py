@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from zsrl_bench.atomic import atomic_open, write_json
+from zsrl_bench.core.atomic import atomic_open, write_json
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.exorl import (
     KEYS,
     buffer_dir,
@@ -41,8 +42,7 @@ from zsrl_bench.data.exorl import (
 )
 from zsrl_bench.data.policies import CollectionPolicy, make_policy
 from zsrl_bench.envs import DomainEnv, get_domain
-from zsrl_bench.errors import UserError
-from zsrl_bench.runs import git_commit, now, package_versions
+from zsrl_bench.records.runs import git_commit, now, package_versions
 
 CHECKPOINT_FORMAT = 1
 # Hyperparameters that may change between sessions of one collection without changing the data.

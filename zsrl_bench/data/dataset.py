@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from zsrl_bench.atomic import atomic_open, write_json
-from zsrl_bench.batch import Batch
+from zsrl_bench.core.atomic import atomic_open, write_json
+from zsrl_bench.data.batch import Batch
 from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.envs import DomainSpec
 

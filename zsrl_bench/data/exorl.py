@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from zsrl_bench.atomic import atomic_open
-from zsrl_bench.errors import UserError
+from zsrl_bench.core.atomic import atomic_open
+from zsrl_bench.core.errors import UserError
 
 KEYS = ("observation", "action", "reward", "discount", "physics")
 _NAME = re.compile(r"^(?P<stamp>\d{8}T\d{6})_(?P<idx>\d+)_(?P<len>\d+)\.npz$")

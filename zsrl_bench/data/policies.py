@@ -14,18 +14,19 @@ collector stores beside the five ExORL keys.
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
-from omegaconf import OmegaConf
 
+from zsrl_bench.core.config import build
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.envs import DomainSpec
-from zsrl_bench.errors import UserError
 
-_PLUGINS = ("zsrl_bench.explore",)  # modules that register more policies when imported
+# plug-in packages that register more policies when imported, found by name (the exploration
+# layer sits above the data layer: it builds on CollectionPolicy, this module never imports it)
+_PLUGINS = ("zsrl_bench.explore",)
 
 
 class CollectionPolicy:
@@ -135,16 +136,8 @@ def policy_config(name: str, preset: str | None = None,
     if preset and preset not in presets:
         raise UserError(f"unknown preset {preset!r} for policy {name}; known: "
                         f"{', '.join(presets) or 'none'}")
-    layers = [OmegaConf.structured(config_cls)]
-    if preset:
-        layers.append(OmegaConf.create(presets[preset]))
-    layers.append(OmegaConf.create(dict(overrides or {})))
-    try:
-        return OmegaConf.to_object(OmegaConf.merge(*layers))
-    except Exception as err:  # omegaconf raises several types; all mean a bad override
-        known = ", ".join(f.name for f in dataclasses.fields(config_cls))
-        raise UserError(f"agent override for policy {name}: {str(err).splitlines()[0]} "
-                        f"(fields: {known})") from None
+    return build(config_cls, presets[preset] if preset else {}, dict(overrides or {}),
+                 context=f"agent override for policy {name}")
 
 
 def make_policy(name: str, spec: DomainSpec, seed: int, preset: str | None = None,

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from zsrl_bench.atomic import atomic_open
+from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.envs import check_tasks, get_domain
 

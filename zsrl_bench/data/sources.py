@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from zsrl_bench.core.paths import dataset_dir
 from zsrl_bench.data import kitchen_files
 from zsrl_bench.data.dataset import RawDataset, load_raw
 from zsrl_bench.data.exorl import DatasetError
 from zsrl_bench.envs import DomainSpec
-from zsrl_bench.paths import dataset_dir
 
 HDF5_SOURCES = {"minari": kitchen_files.minari_path, "d4rl": kitchen_files.d4rl_path}
 HDF5_DOMAINS = ("kitchen",)  # the domains whose datasets these HDF5 layouts hold

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from zsrl_bench.atomic import atomic_open
+from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.data.dataset import load_raw
 from zsrl_bench.data.exorl import read_episode
 from zsrl_bench.envs import DomainSpec

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.envs import jaco, kitchen, quadruped, walker
 from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardFn
-from zsrl_bench.errors import UserError
 
 
 @dataclass(frozen=True)

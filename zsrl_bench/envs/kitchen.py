@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.envs.base import DomainEnv, DomainSpec
-from zsrl_bench.errors import UserError
 
 TASK_SETS: dict[str, tuple[str, ...]] = {
     "mixed": ("microwave", "kettle", "bottom burner", "light switch"),

@@ -29,7 +29,7 @@ from zsrl_bench.explore.backbone import (
     ReplayBatch,
 )
 from zsrl_bench.explore.particle import RunningMeanStd, particle_entropy_reward
-from zsrl_bench.networks import mlp, orthogonal_init_
+from zsrl_bench.nets.layers import mlp, orthogonal_init_
 
 
 @dataclass

@@ -27,7 +27,7 @@ from torch import nn
 
 from zsrl_bench.data.policies import CollectionPolicy
 from zsrl_bench.envs import DomainSpec
-from zsrl_bench.networks import (
+from zsrl_bench.nets.layers import (
     EnsembleMLP,
     clipped_gaussian_sample,
     orthogonal_init_,

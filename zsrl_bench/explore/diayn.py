@@ -27,7 +27,7 @@ from zsrl_bench.explore.backbone import (
     ExplorationAgent,
     ReplayBatch,
 )
-from zsrl_bench.networks import mlp, orthogonal_init_
+from zsrl_bench.nets.layers import mlp, orthogonal_init_
 
 
 @dataclass

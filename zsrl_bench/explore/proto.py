@@ -32,7 +32,7 @@ from zsrl_bench.explore.backbone import (
     ReplayBatch,
 )
 from zsrl_bench.explore.particle import knn_distances
-from zsrl_bench.networks import orthogonal_init_, polyak_update_
+from zsrl_bench.nets.layers import orthogonal_init_, polyak_update_
 
 
 @dataclass

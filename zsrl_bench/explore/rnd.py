@@ -25,7 +25,7 @@ from zsrl_bench.explore.backbone import (
     ReplayBatch,
 )
 from zsrl_bench.explore.particle import RunningMeanStd
-from zsrl_bench.networks import mlp, orthogonal_init_
+from zsrl_bench.nets.layers import mlp, orthogonal_init_
 
 
 @dataclass

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from zsrl_bench.agent import Agent
-from zsrl_bench.atomic import atomic_open
+from zsrl_bench.agents.protocol import Agent
+from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.data.dataset import OfflineDataset
 
 

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional
 
-from zsrl_bench.networks import EnsembleMLP, mlp, orthogonal_init_, sqrt_d_normalize
+from zsrl_bench.nets.layers import EnsembleMLP, mlp, orthogonal_init_, sqrt_d_normalize
 
 
 class RMSNorm(nn.Module):
@@ -72,7 +72,8 @@ class TokenMixingBlock(nn.Module):
 
 
 class AttentionForwardNet(nn.Module):
-    """F(s, a, z) with ``n_heads`` heads: the same call as :class:`zsrl_bench.networks.ForwardNet`.
+    """F(s, a, z) with ``n_heads`` heads: the same call as FB's
+    :class:`zsrl_bench.nets.forward_backward.ForwardNet`.
 
     phi(s, z), phi(s, a): MLPs (``preprocessor_dims``, ReLU, ReLU at the end); tokens
     [phi(s, z), phi(s, a)] -> ``blocks`` x :class:`TokenMixingBlock` -> flatten (2e) -> heads

@@ -16,9 +16,9 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from zsrl_bench.grid import Cell, GridSpec
-from zsrl_bench.lock import is_locked
-from zsrl_bench.runs import RunRecord
+from zsrl_bench.launch.grid import Cell, GridSpec
+from zsrl_bench.records.lock import is_locked
+from zsrl_bench.records.runs import RunRecord
 
 EXIT_LOCKED = 3  # `zsrl train` exit code when another process holds the run's lock
 
@@ -58,7 +58,7 @@ def run_cell_subprocess(cell: Cell, threads: int) -> tuple[Cell, int, float]:
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     began = time.perf_counter()
     with (cell.run_dir / "train.log").open("a") as log:
-        code = subprocess.call([sys.executable, "-m", "zsrl_bench.cli", "train", *cell.argv(),
+        code = subprocess.call([sys.executable, "-m", "zsrl_bench.cli.app", "train", *cell.argv(),
                                 "progress=false"], stdout=log, stderr=subprocess.STDOUT, env=env)
     return cell, code, time.perf_counter() - began
 
@@ -109,7 +109,7 @@ class TrainJob:
         self.argv = argv
 
     def __call__(self) -> int:
-        from zsrl_bench.cli import main
+        from zsrl_bench.cli.app import main
 
         code = main(["train", *self.argv, "progress=false"])
         if code not in (0, EXIT_LOCKED):

@@ -13,7 +13,7 @@ import socket
 from pathlib import Path
 from types import TracebackType
 
-from zsrl_bench.errors import UserError
+from zsrl_bench.core.errors import UserError
 
 
 class RunLocked(UserError):

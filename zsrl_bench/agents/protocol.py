@@ -1,34 +1,71 @@
-"""The protocol every zero-shot method implements.
+"""The contract every zero-shot method implements: a config base and the agent protocol.
 
 A method is split in two, as in Meta Motivo:
 - a *model* (``torch.nn.Module``): everything an evaluated checkpoint needs to infer z and act;
 - an *agent* (:class:`Agent`): owns the model, its optimizers and target networks, and ``update``.
 
-The trainer and evaluator only talk to these methods, so every algorithm plugs into the same
-training loop, evaluation, run records and analysis.
+Its config is a dataclass deriving from :class:`MethodConfig`. The trainer and evaluator call
+only what these two classes declare (no attribute probing), so every algorithm plugs into the
+same training loop, evaluation, run records and analysis.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
 
 import torch
+from torch import nn
 
-from zsrl_bench.batch import Batch
+from zsrl_bench.data.batch import Batch
+
+M = TypeVar("M", bound=nn.Module)
+
+
+@dataclass
+class MethodConfig:
+    """What the trainer reads from every method's config; a method's config derives from it.
+
+    ``PRESETS`` are named field overrides (``preset=demo``); :meth:`for_run` gives per-run
+    defaults (e.g. a per-domain table) that the trainer layers between the field defaults and
+    the preset and ``agent.<field>=`` overrides.
+    """
+
+    batch_size: int = 512  # transitions per update
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+
+    @classmethod
+    def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
+        """Per-run defaults for (domain, dataset, regime ``full``/``100k``); none by default."""
+        return {}
+
+
+def build_seeded(seed: int, build: Callable[[], M]) -> M:
+    """``build()`` with the CPU global RNG seeded by ``seed``, then restored (network init that
+    leaves the caller's RNG untouched)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return build()
 
 
 class Agent:
-    """Base class of a training agent. Subclasses set ``self.model`` and optimizers.
+    """Base class of a training agent. Subclasses set ``self.model``, ``self.z_dim`` and
+    optimizers.
 
     Constructor signature every registered agent accepts:
         ``Agent(cfg, obs_dim, action_dim, device, seed)`` where ``cfg`` is the method's config
-        dataclass instance.
+        (a :class:`MethodConfig` dataclass instance).
     """
 
-    model: torch.nn.Module
+    model: nn.Module
     z_dim: int
+    #: True when the z of a goal depends on the current state (HILP, SF: phi(g) - phi(s)); the
+    #: evaluator then calls :meth:`infer_z_from_goal_at` at every step of a goal task
+    goal_z_per_step: ClassVar[bool] = False
 
-    def update(self, batch: Batch, step: int) -> dict[str, torch.Tensor]:
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """One gradient step on ``batch``.
 
         Returns scalar metrics as detached 0-dim tensors (not floats) so that no host-device sync
@@ -55,6 +92,12 @@ class Agent:
     def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
         """z for reaching a goal: goal_obs [o] -> z [d]."""
         return self.model.infer_z_from_goal(goal_obs)
+
+    @torch.no_grad()
+    def infer_z_from_goal_at(self, obs: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor:
+        """Per-step goal z: obs [E, o], goal_obs [E, o] -> [E, d]. The default ignores the state
+        (the goal's own z for every row); methods with ``goal_z_per_step`` override it."""
+        return torch.stack([self.infer_z_from_goal(goal) for goal in goal_obs])
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -92,3 +135,15 @@ class Agent:
         if "generator" in state:
             # generator states are CPU byte tensors, whatever map_location moved them to
             self.generator.set_state(state["generator"].to("cpu", torch.uint8))
+
+
+@torch.no_grad()
+def successor_diagnostics(model: Any, start_obs: torch.Tensor, start_action: torch.Tensor,
+                          future_obs: torch.Tensor, state_obs: torch.Tensor,
+                          z: torch.Tensor) -> dict[str, torch.Tensor]:
+    """:meth:`Agent.value_diagnostics` for a model with ``m_values(obs, action, future, z)``
+    [n, m] and ``q_values(obs, z)`` [k] (the FB and SF families): {"M": [n*m], "Q": [k]}."""
+    z_start = z.unsqueeze(0).expand(start_obs.shape[0], -1)  # n x d
+    z_state = z.unsqueeze(0).expand(state_obs.shape[0], -1)  # k x d
+    return {"M": model.m_values(start_obs, start_action, future_obs, z_start).reshape(-1),
+            "Q": model.q_values(state_obs, z_state)}

@@ -4,9 +4,10 @@ FB representations learned in-sample: an expectile value V(s, z) replaces the po
 in a regularised F loss (F-reg), the policy is a task-conditioned diffusion model trained by
 advantage-weighted regression, the next actions of the FB target mix dataset actions with the best
 of K_train policy samples, and F and B are attention networks. One readable file: config, model,
-agent; the building blocks are shared (``zsrl_bench.diffusion``, ``zsrl_bench.attention_nets``,
-``zsrl_bench.fb_losses``, ``zsrl_bench.networks``) and the per-domain tables are data
-(``zsrl_bench.breeze_hparams``). Formulas and paper-vs-code choices: ``docs/methods/breeze.md``.
+agent; BREEZE's own blocks sit beside it (``algorithms/breeze/diffusion.py``,
+``attention_nets.py``), the per-domain tables are data (``hparams.py``), and the shared pieces come
+from ``zsrl_bench.agents.losses`` and ``zsrl_bench.nets``. Formulas and paper-vs-code choices:
+``docs/methods/breeze.md``.
 
 Every network sees standardised inputs: s_n = (s - mu_s)/(sigma_s + 1e-5), a_n likewise; actions
 leave :meth:`BreezeModel.act` de-normalised and clipped to [-1, 1].
@@ -29,29 +30,28 @@ from torch import nn
 from torch.optim.lr_scheduler import CosineAnnealingWarmRestarts
 from torch.profiler import record_function
 
-from zsrl_bench import fb_losses
-from zsrl_bench.agent import Agent
-from zsrl_bench.attention_nets import AttentionForwardNet, TransformerBackwardNet
-from zsrl_bench.batch import Batch
-from zsrl_bench.breeze_hparams import breeze_hparams
-from zsrl_bench.diffusion import DiffusionPolicy
-from zsrl_bench.networks import (
-    LAYOUTS,
-    BackwardNet,
-    ForwardNet,
+from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBackwardNet
+from algorithms.breeze.diffusion import DiffusionPolicy
+from algorithms.breeze.hparams import breeze_hparams
+from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.agents.registry import register
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.nets.forward_backward import LAYOUTS, ForwardNet, StateEmbedding
+from zsrl_bench.nets.layers import (
+    clamp_grads_,
     mlp,
     orthogonal_init_,
     polyak_update_,
     sqrt_d_normalize,
 )
-from zsrl_bench.registry import register
 
 STD_EPS = 1e-5  # (x - mu) / (sigma + STD_EPS)
 POLICIES = ("diffusion", "gaussian")
 
 
 @dataclass
-class BreezeConfig:
+class BreezeConfig(MethodConfig):
     """BREEZE hyperparameters. Defaults: the paper's general table and its Walker-RND full row.
 
     The seven per-domain fields (``k_train`` .. ``alpha``) are set per run by :meth:`for_run` from
@@ -60,7 +60,6 @@ class BreezeConfig:
 
     z_dim: int = 50  # dimension d of z and of the F / B outputs
     gamma: float = 0.98  # discount of the successor measure
-    batch_size: int = 512  # transitions per update (read by the trainer)
     # --- per-domain (table:hyp_domain_full / table:hyp_domain_small) ---
     k_train: int = 9  # diffusion candidates per next state for the FB target's a'
     rho_a: float = 0.1  # probability that a' is the dataset next action instead
@@ -249,7 +248,7 @@ class GaussianPolicy(nn.Module):
 
     mu, log sigma = MLP([s, z]) (ReLU; log sigma clamped to [-5, 2]). Trained by the same weighted
     regression as the diffusion policy, with the log-likelihood: -mean_b w_b log pi(a_b | s_b, z_b).
-    Same ``loss`` / ``sample`` calls as :class:`zsrl_bench.diffusion.DiffusionPolicy`.
+    Same ``loss`` / ``sample`` calls as :class:`algorithms.breeze.diffusion.DiffusionPolicy`.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int,
@@ -302,7 +301,7 @@ def build_backward(cfg: BreezeConfig, obs_dim: int) -> nn.Module:
         return TransformerBackwardNet(obs_dim, cfg.z_dim, cfg.b_d_model, cfg.b_heads,
                                       cfg.b_encoder_layers, cfg.b_decoder_layers, cfg.b_ff_dim,
                                       cfg.b_dropout)
-    return BackwardNet.from_layout(obs_dim, cfg.z_dim, cfg.mlp_b_hidden_dim,
+    return StateEmbedding.from_layout(obs_dim, cfg.z_dim, cfg.mlp_b_hidden_dim,
                                    LAYOUTS["zero_shot_rl"])
 
 
@@ -523,13 +522,6 @@ class BreezeAgent(Agent):
             for net in nets:
                 net.train()
 
-    def _clamp_grads(self, params: list[nn.Parameter]) -> None:
-        """Element-wise gradient clamp to +-cfg.grad_clamp (official code), fused."""
-        grads = [p.grad for p in params if p.grad is not None]
-        if self.cfg.grad_clamp > 0 and grads:
-            torch._foreach_clamp_min_(grads, -self.cfg.grad_clamp)
-            torch._foreach_clamp_max_(grads, self.cfg.grad_clamp)
-
     # ------------------------------------------------------------ update
 
     def _sample_z(self, obs: torch.Tensor) -> torch.Tensor:
@@ -593,7 +585,8 @@ class BreezeAgent(Agent):
 
         self.fb_optimizer.zero_grad(set_to_none=True)
         total.backward()
-        self._clamp_grads(list(m.forward_net.parameters()) + list(m.backward_net.parameters()))
+        clamp_grads_(list(m.forward_net.parameters()) + list(m.backward_net.parameters()),
+                     cfg.grad_clamp)
         self.fb_optimizer.step()
         if self.fb_scheduler is not None:
             self.fb_scheduler.step()
@@ -620,7 +613,7 @@ class BreezeAgent(Agent):
         params = list(self.online_policy.parameters())
         self.policy_optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        self._clamp_grads(params)
+        clamp_grads_(params, cfg.grad_clamp)
         self.policy_optimizer.step()
         return {"actor_loss": loss, "adv_mean": (q - v).mean(), "weight_mean": weights.mean(),
                 "weight_clip_frac": (weights >= cfg.weight_clip).float().mean()}
@@ -653,7 +646,7 @@ class BreezeAgent(Agent):
         metrics["lr_fb"] = torch.tensor(self.fb_optimizer.param_groups[0]["lr"])  # CPU scalar
         return metrics
 
-    def update(self, batch: Batch, step: int) -> dict[str, torch.Tensor]:
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """z -> next-action sampling -> V step -> F/B step -> policy step -> targets/EMA.
 
         Metrics are detached 0-dim tensors; no host syncs.
@@ -701,33 +694,20 @@ class BreezeAgent(Agent):
 
     # ------------------------------------------------------------ checkpoints
 
+    state_attributes = ("model", "online_policy", "value_net", "target_forward",
+                        "target_backward", "fb_optimizer", "value_optimizer", "policy_optimizer")
+
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "online_policy": self.online_policy.state_dict(),
-            "value_net": self.value_net.state_dict(),
-            "target_forward": self.target_forward.state_dict(),
-            "target_backward": self.target_backward.state_dict(),
-            "fb_optimizer": self.fb_optimizer.state_dict(),
-            "fb_scheduler": None if self.fb_scheduler is None else self.fb_scheduler.state_dict(),
-            "value_optimizer": self.value_optimizer.state_dict(),
-            "policy_optimizer": self.policy_optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-            "act_generator": self.act_generator.get_state(),
-            "dropout_rng": self._dropout_state.clone(),
-        }
+        """The base's attributes and generator, plus the scheduler, the act generator and the
+        dropout (global-RNG) stream."""
+        scheduler = None if self.fb_scheduler is None else self.fb_scheduler.state_dict()
+        return {**super().state_dict(), "fb_scheduler": scheduler,
+                "act_generator": self.act_generator.get_state(),
+                "dropout_rng": self._dropout_state.clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.model.load_state_dict(state["model"])
-        self.online_policy.load_state_dict(state["online_policy"])
-        self.value_net.load_state_dict(state["value_net"])
-        self.target_forward.load_state_dict(state["target_forward"])
-        self.target_backward.load_state_dict(state["target_backward"])
-        self.fb_optimizer.load_state_dict(state["fb_optimizer"])
+        super().load_state_dict(state)
         if self.fb_scheduler is not None:
             self.fb_scheduler.load_state_dict(state["fb_scheduler"])
-        self.value_optimizer.load_state_dict(state["value_optimizer"])
-        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
-        self.generator.set_state(state["generator"].to("cpu", torch.uint8))
         self.act_generator.set_state(state["act_generator"].to("cpu", torch.uint8))
         self._dropout_state = state["dropout_rng"].to("cpu", torch.uint8)

@@ -20,20 +20,20 @@ import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
-from zsrl_bench import registry
-from zsrl_bench.agent import Agent
-from zsrl_bench.atomic import atomic_open, write_json
-from zsrl_bench.config import ConfigError, to_dict
+from zsrl_bench.agents import registry
+from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.core.atomic import atomic_open, write_json
+from zsrl_bench.core.config import build, to_dict
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.paths import data_root, results_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
 from zsrl_bench.data.reward_set import REWARD_SET_SIZE, reward_sets
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
-from zsrl_bench.diagnostics import save_samples, value_samples
 from zsrl_bench.envs import check_tasks, get_domain
-from zsrl_bench.errors import UserError
-from zsrl_bench.evaluate import TaskResult, evaluate
-from zsrl_bench.lock import RunLock
-from zsrl_bench.paths import data_root, results_root
-from zsrl_bench.runs import EVAL_COLUMNS, RunRecord, git_commit, now, package_versions
+from zsrl_bench.records.lock import RunLock
+from zsrl_bench.records.runs import EVAL_COLUMNS, RunRecord, git_commit, now, package_versions
+from zsrl_bench.training.diagnostics import save_samples, value_samples
+from zsrl_bench.training.evaluate import TaskResult, evaluate
 
 
 @dataclass
@@ -78,30 +78,21 @@ def default_run_dir(cfg: TrainConfig) -> Path:
             / regime(cfg) / cfg.algorithm / f"seed_{cfg.seed}")
 
 
-def algorithm_config(cfg: TrainConfig) -> Any:
+def algorithm_config(cfg: TrainConfig) -> MethodConfig:
     """The algorithm's config: defaults, then per-run defaults, the preset, ``agent.*`` overrides.
 
-    Per-run defaults come from an optional classmethod on the config class,
-    ``for_run(domain, dataset, regime) -> dict`` (e.g. BREEZE's per-domain tables, HILP's
-    per-domain gamma), so every such choice is data that ``agent.<field>=`` can still override.
+    Per-run defaults come from the config class's ``for_run(domain, dataset, regime)`` (e.g.
+    BREEZE's per-domain tables, HILP's per-domain gamma), so every such choice is data that
+    ``agent.<field>=`` can still override.
     """
-    spec = registry.get(cfg.algorithm)
-    presets: dict[str, dict[str, Any]] = getattr(spec.config_cls, "PRESETS", {})
+    config_cls = registry.get(cfg.algorithm).config_cls
+    presets = config_cls.PRESETS
     if cfg.preset and cfg.preset not in presets:
         raise UserError(f"unknown preset {cfg.preset!r} for {cfg.algorithm}; known: "
                         f"{', '.join(presets) or 'none'}")
-    layers = [OmegaConf.structured(spec.config_cls)]
-    for_run = getattr(spec.config_cls, "for_run", None)
-    if for_run is not None:
-        layers.append(OmegaConf.create(for_run(cfg.domain, cfg.dataset, regime(cfg))))
-    if cfg.preset:
-        layers.append(OmegaConf.create(presets[cfg.preset]))
-    layers.append(OmegaConf.create(dict(cfg.agent)))
-    try:
-        return OmegaConf.to_object(OmegaConf.merge(*layers))
-    except Exception as err:  # omegaconf raises several types; all mean a bad override
-        raise ConfigError(f"agent override for {cfg.algorithm}: {str(err).splitlines()[0]}"
-                          ) from None
+    layers = [config_cls.for_run(cfg.domain, cfg.dataset, regime(cfg)),
+              presets[cfg.preset] if cfg.preset else {}, dict(cfg.agent)]
+    return build(config_cls, *layers, context=f"agent override for {cfg.algorithm}")
 
 
 def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
@@ -161,7 +152,7 @@ class Trainer:
         else:
             self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain,
                                            self.tasks, cfg.reward_set_size)
-        self.batch_size = int(getattr(self.algo_cfg, "batch_size", 512))
+        self.batch_size = self.algo_cfg.batch_size
 
     def _save_checkpoint(self, step: int) -> None:
         state = {"step": step, "agent": self.agent.state_dict(),
@@ -246,7 +237,7 @@ class Trainer:
         tick, since = time.perf_counter(), start
         for step in range(start + 1, cfg.steps + 1):
             self._step = step
-            metrics = self.agent.update(self.dataset.sample(self.batch_size, self.generator), step)
+            metrics = self.agent.update(self.dataset.sample(self.batch_size, self.generator))
             bar.update(1)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 row = {"step": step, **{k: float(v) for k, v in metrics.items()}}
@@ -346,7 +337,7 @@ def run_eval(cfg: EvalConfig) -> None:
         raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
                         f"trained with `zsrl train`")
     saved = OmegaConf.load(record.config_path)["train"]
-    train_cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
+    train_cfg = build(TrainConfig, saved, context=str(record.config_path))
     train_cfg.run_dir = str(record.path)
     for key in ("eval_episodes", "device", "data_root"):
         if getattr(cfg, key) is not None:

@@ -7,10 +7,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
-from zsrl_bench import commands
-from zsrl_bench.config import parse
-from zsrl_bench.errors import UserError
-from zsrl_bench.grid_commands import (
+from zsrl_bench.cli import data_commands as commands
+from zsrl_bench.cli.grid_commands import (
     GridConfig,
     ReportConfig,
     StatusConfig,
@@ -18,9 +16,11 @@ from zsrl_bench.grid_commands import (
     run_report,
     run_status,
 )
-from zsrl_bench.launch import EXIT_LOCKED
-from zsrl_bench.lock import RunLocked
-from zsrl_bench.train import EvalConfig, RunFailed, TrainConfig, run_eval, run_train
+from zsrl_bench.core.config import parse
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.launch.runner import EXIT_LOCKED
+from zsrl_bench.records.lock import RunLocked
+from zsrl_bench.training.trainer import EvalConfig, RunFailed, TrainConfig, run_eval, run_train
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class _NoConfig:
 
 
 def _list_algorithms(_: Any) -> None:
-    from zsrl_bench import registry
+    from zsrl_bench.agents import registry
 
     for name in registry.names():
         spec = registry.get(name)

@@ -1,4 +1,4 @@
-"""Loss terms and z sampling shared by the forward-backward family (FB, VCFB, MCFB, BREEZE).
+"""Loss terms and z sampling shared by the methods: FB, VCFB, MCFB, BREEZE and the SF methods.
 
 Pure tensor functions, no modules or optimizers, so each can be checked on hand-computed values.
 Shape letters: k = number of F heads, N = batch, d = z dim.
@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import torch
 
-from zsrl_bench.networks import sqrt_d_normalize
+from zsrl_bench.nets.layers import sqrt_d_normalize
 
 
 def diag_mean(x: torch.Tensor) -> torch.Tensor:
@@ -96,25 +96,3 @@ def implicit_reward(backward: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
 def q_loss(q: torch.Tensor, target_q: torch.Tensor) -> torch.Tensor:
     """Half the sum over heads of the MSE to a shared target: Q [k, N], target [N] -> scalar."""
     return 0.5 * (q - target_q).pow(2).mean(-1).sum()
-
-
-def logsumexp_penalty(sampled: torch.Tensor, data: torch.Tensor) -> torch.Tensor:
-    """Conservative (CQL-style) penalty of VCFB and MCFB, summed over heads.
-
-    sampled [k, S, ...]: values at S action samples per entry; data [k, ...]: values at the
-    dataset action. Returns sum_k [ mean(logsumexp_S sampled_k) - mean(data_k) ] (scalar), the
-    means running over every remaining entry. VCFB passes Q's ([k, S, N] and [k, N]); MCFB
-    passes M's ([k, S, N, N] and [k, N, N], diagonal included).
-    """
-    k = sampled.shape[0]
-    soft_max = torch.logsumexp(sampled, dim=1)  # k x ...
-    return (soft_max.reshape(k, -1).mean(-1) - data.reshape(k, -1).mean(-1)).sum()
-
-
-def lagrange_alpha_loss(alpha: torch.Tensor, penalty: torch.Tensor, target: float) -> torch.Tensor:
-    """Dual loss of the penalty weight: -0.5 * alpha * (penalty - target) (scalar).
-
-    Minimising it in log alpha raises alpha while the (detached) penalty exceeds ``target`` and
-    lowers it otherwise.
-    """
-    return -0.5 * alpha * (penalty - target)

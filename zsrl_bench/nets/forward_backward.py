@@ -1,138 +1,33 @@
-"""Network building blocks shared by the FB family, SF-LAP, HILP and BREEZE.
+"""The FB-shaped networks: F(s, a, z), a state embedding (B(s), SF-LAP's phi(s)), the actor.
 
-Shape letters: B = batch, o = observation dim, a = action dim, d = z dim, n = ensemble size.
+Shape letters: B = batch, o = observation dim, a = action dim, d = z dim.
 
 What each method takes from here:
-- FB / VCFB / MCFB: :class:`ForwardNet` F(s, a, z), :class:`BackwardNet` B(s), :class:`ActorNet`
+- FB / VCFB / MCFB: :class:`ForwardNet` F(s, a, z), :class:`StateEmbedding` B(s), :class:`ActorNet`
   pi(s, z), in the :class:`Layout` named by the config's ``arch`` (default ``zero_shot_rl``, the
   code the BREEZE paper ran; ``controllable_agent`` as a switch).
 - SF-LAP: psi(s, a, z) is a :class:`ForwardNet`, the actor an :class:`ActorNet` (zero-shot-rl
-  layout); phi(s) a :class:`BackwardNet` with 3 hidden layers and a LayerNorm-Tanh input block.
-- HILP: psi and actor in the ``controllable_agent`` layout (HILP's code is a copy of it); phi(s)
-  an :func:`mlp` with ``layernorm_tanh_first=True``.
-- BREEZE: V(s, z) is an :func:`mlp`; its ``fb_enhancement=false`` ablation uses FB's F and B.
+  layout); phi(s) a :class:`StateEmbedding` with 3 hidden layers and a LayerNorm-Tanh input block.
+- HILP: psi and actor in the ``controllable_agent`` layout (HILP's code is a copy of it).
+- BREEZE: its ``fb_enhancement=false`` ablation uses FB's F and B.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
 
-
-def mlp(in_dim: int, hidden_dims: Sequence[int], out_dim: int, *,
-        layernorm_tanh_first: bool = False, activation: type[nn.Module] = nn.ReLU,
-        out_activation: bool = False) -> nn.Sequential:
-    """A plain MLP: [B, in_dim] -> [B, out_dim].
-
-    Layers: Linear(in, h0)-act, Linear(h0, h1)-act, ..., Linear(h_last, out)[-act].
-
-    Args:
-        layernorm_tanh_first: the first hidden layer is Linear-LayerNorm-Tanh instead of
-            Linear-act (controllable_agent's input block, which keeps the first features bounded).
-        activation: activation class used after every other hidden layer.
-        out_activation: also apply ``activation`` after the output layer (feature extractors such
-            as F's preprocessors end in a ReLU embedding).
-    """
-    if layernorm_tanh_first and not hidden_dims:
-        raise ValueError("layernorm_tanh_first needs at least one hidden layer")
-    layers: list[nn.Module] = []
-    prev = in_dim
-    for i, width in enumerate(hidden_dims):
-        layers.append(nn.Linear(prev, width))
-        if i == 0 and layernorm_tanh_first:
-            layers += [nn.LayerNorm(width), nn.Tanh()]
-        else:
-            layers.append(activation())
-        prev = width
-    layers.append(nn.Linear(prev, out_dim))
-    if out_activation:
-        layers.append(activation())
-    return nn.Sequential(*layers)
-
-
-def orthogonal_init_(module: nn.Module) -> nn.Module:
-    """Orthogonal weights and zero biases for every linear layer in ``module`` (in place).
-
-    Covers ``nn.Linear`` and :class:`EnsembleLinear` (each member gets its own orthogonal matrix).
-    LayerNorm keeps its default (weight 1, bias 0). Returns ``module`` for chaining.
-    """
-    with torch.no_grad():
-        for m in module.modules():
-            if isinstance(m, nn.Linear):
-                nn.init.orthogonal_(m.weight)
-                if m.bias is not None:
-                    m.bias.zero_()
-            elif isinstance(m, EnsembleLinear):
-                for member_weight in m.weight:  # [in, out] view of each member
-                    nn.init.orthogonal_(member_weight)
-                m.bias.zero_()
-    return module
-
-
-def sqrt_d_normalize(x: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """Rescale the last dim to norm sqrt(d): [..., d] -> [..., d].
-
-    A zero vector stays zero (the norm is clamped at ``eps``, 1e-12 as ``F.normalize`` in the
-    references), so no NaN appears.
-    """
-    d = x.shape[-1]
-    return math.sqrt(d) * torch.nn.functional.normalize(x, dim=-1, eps=eps)
-
-
-class EnsembleLinear(nn.Module):
-    """n independent linear layers evaluated as one batched matmul.
-
-    Weight [n, in, out], bias [n, 1, out]. Input [n, B, in] (one batch per member) or [B, in]
-    (the same batch for every member) -> output [n, B, out].
-    """
-
-    def __init__(self, in_dim: int, out_dim: int, n: int) -> None:
-        super().__init__()
-        self.in_dim, self.out_dim, self.n = in_dim, out_dim, n
-        self.weight = nn.Parameter(torch.empty(n, in_dim, out_dim))
-        self.bias = nn.Parameter(torch.empty(n, 1, out_dim))
-        self.reset_parameters()
-
-    def reset_parameters(self) -> None:
-        """Same distribution as ``nn.Linear``'s default: U(-1/sqrt(in), 1/sqrt(in))."""
-        bound = 1.0 / math.sqrt(self.in_dim)
-        nn.init.uniform_(self.weight, -bound, bound)
-        nn.init.uniform_(self.bias, -bound, bound)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n, -1, -1)  # shared input, no copy
-        return torch.baddbmm(self.bias, x, self.weight)
-
-    def extra_repr(self) -> str:
-        return f"in_dim={self.in_dim}, out_dim={self.out_dim}, n={self.n}"
-
-
-class EnsembleMLP(nn.Module):
-    """n independent MLPs built from :class:`EnsembleLinear`.
-
-    Input [B, in] (shared) or [n, B, in] -> output [n, B, out]. Layers: EnsembleLinear-act for each
-    hidden width, then EnsembleLinear(h_last, out).
-    """
-
-    def __init__(self, in_dim: int, hidden_dims: Sequence[int], out_dim: int, n: int, *,
-                 activation: type[nn.Module] = nn.ReLU) -> None:
-        super().__init__()
-        layers: list[nn.Module] = []
-        prev = in_dim
-        for width in hidden_dims:
-            layers += [EnsembleLinear(prev, width, n), activation()]
-            prev = width
-        layers.append(EnsembleLinear(prev, out_dim, n))
-        self.net = nn.Sequential(*layers)
-        self.n = n
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x)
+from zsrl_bench.nets.layers import (
+    EnsembleMLP,
+    clipped_gaussian_sample,
+    mlp,
+    orthogonal_init_,
+    sqrt_d_normalize,
+)
 
 
 @dataclass(frozen=True)
@@ -140,7 +35,7 @@ class Layout:
     """Where a reference codebase puts normalisation, how deep its MLPs are, how it initialises.
 
     The widths (preprocessor dims, hidden sizes) are config fields; a layout fixes the rest of the
-    F / B / actor networks (:class:`ForwardNet`, :class:`BackwardNet`, :class:`ActorNet`).
+    F / B / actor networks (:class:`ForwardNet`, :class:`StateEmbedding`, :class:`ActorNet`).
     """
 
     preprocessor_layernorm_tanh: bool  # first preprocessor layer Linear-LayerNorm-Tanh
@@ -213,12 +108,13 @@ class ForwardNet(nn.Module):
         return self.heads(torch.cat([h_sa, h_sz], dim=-1))  # n_heads x B x d
 
 
-class BackwardNet(nn.Module):
-    """B(s): an MLP [Linear(o, h)-act] x hidden_layers-Linear(h, d), optionally sqrt(d)-normalised.
+class StateEmbedding(nn.Module):
+    """An MLP of the state [Linear(o, h)-act] x hidden_layers-Linear(h, d), optionally
+    sqrt(d)-normalised: FB's B(s), SF-LAP's phi(s).
 
     With ``layernorm_tanh_first`` the first hidden layer is Linear-LayerNorm-Tanh (ReLU after the
     others). :meth:`from_layout` builds FB's B for a reference layout; SF-LAP's phi(s) is
-    ``BackwardNet(o, d, 256, 3, layernorm_tanh_first=True)``. forward: obs [B, o] -> [B, d].
+    ``StateEmbedding(o, d, 256, 3, layernorm_tanh_first=True)``. forward: obs [B, o] -> [B, d].
     """
 
     def __init__(self, obs_dim: int, z_dim: int, hidden_dim: int = 256, hidden_layers: int = 3,
@@ -232,7 +128,7 @@ class BackwardNet(nn.Module):
 
     @classmethod
     def from_layout(cls, obs_dim: int, z_dim: int, hidden_dim: int, arch: Layout,
-                    normalize: bool = True) -> BackwardNet:
+                    normalize: bool = True) -> StateEmbedding:
         """FB's B in the layout ``arch`` (depth, input block and init from the layout)."""
         return cls(obs_dim, z_dim, hidden_dim, arch.backward_hidden_layers, normalize,
                    layernorm_tanh_first=arch.backward_layernorm_tanh,
@@ -241,25 +137,6 @@ class BackwardNet(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         out = self.net(obs)
         return sqrt_d_normalize(out) if self.normalize else out
-
-
-ACTION_CLAMP_EPS = 1e-6  # the references' TruncatedNormal clamps to [-1 + eps, 1 - eps]
-
-
-def clipped_gaussian_sample(mean: torch.Tensor, std: float, clip: float,
-                            generator: torch.Generator | None = None) -> torch.Tensor:
-    """TD3-style noisy action: clamp(mean + clamp(std * eps, -clip, clip), -1 + 1e-6, 1 - 1e-6),
-    eps ~ N(0, I).
-
-    mean [B, a] -> [B, a]. The outer clamp is straight-through (gradient of the identity), as the
-    references' truncated normal (zero-shot-rl and controllable_agent ``utils.TruncatedNormal``)
-    does, so saturated actions still pass gradients to the actor. ``generator=None`` draws from
-    the global RNG of ``mean``'s device.
-    """
-    eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-    action = mean + (std * eps).clamp(-clip, clip)
-    bound = 1.0 - ACTION_CLAMP_EPS
-    return action + (action.clamp(-bound, bound) - action).detach()
 
 
 class ActorNet(nn.Module):
@@ -296,18 +173,15 @@ class ActorNet(nn.Module):
         return clipped_gaussian_sample(self(obs, z), std, clip, generator)
 
 
-@torch.no_grad()
-def polyak_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """target <- (1 - tau) * target + tau * source for every parameter, in place.
-
-    One fused ``_foreach`` call per operation instead of a Python loop over parameters. Buffers
-    (if any) are copied.
-    """
-    target_params = list(target.parameters())
-    source_params = list(source.parameters())
-    if len(target_params) != len(source_params):
-        raise ValueError("target and source have different parameter lists")
-    torch._foreach_mul_(target_params, 1.0 - tau)
-    torch._foreach_add_(target_params, source_params, alpha=tau)
-    for t_buf, s_buf in zip(target.buffers(), source.buffers(), strict=True):
-        t_buf.copy_(s_buf)
+def fb_shaped_presets(successor: str, embedding: str) -> dict[str, dict[str, Any]]:
+    """The ``demo`` and ``tiny`` sizes of a method with FB-shaped nets: ``successor`` names its
+    F-like net's fields (``f`` or ``psi``), ``embedding`` its state net's width field."""
+    sizes = {"demo": ((256, 128), 256, 128, 256, None), "tiny": ((32, 16), 32, 32, 32, 8)}
+    out: dict[str, dict[str, Any]] = {}
+    for name, (pre, hidden, embed, batch, z_dim) in sizes.items():
+        out[name] = {f"{successor}_preprocessor_dims": pre, f"{successor}_hidden_dim": hidden,
+                     embedding: embed, "actor_preprocessor_dims": pre,
+                     "actor_hidden_dim": hidden, "batch_size": batch}
+        if z_dim is not None:
+            out[name] = {"z_dim": z_dim, **out[name]}
+    return out

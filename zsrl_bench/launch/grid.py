@@ -14,12 +14,12 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from zsrl_bench import registry
-from zsrl_bench.config import ConfigError
-from zsrl_bench.errors import UserError
-from zsrl_bench.train import TrainConfig, default_run_dir, regime
+from zsrl_bench.agents import registry
+from zsrl_bench.core.config import ConfigError, build
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.training.trainer import TrainConfig, default_run_dir, regime
 
-GRID_DIR = Path(__file__).resolve().parents[1] / "configs" / "grid"
+GRID_DIR = Path(__file__).resolve().parent / "grids"  # the grid files shipped in the package
 
 
 @dataclass
@@ -122,11 +122,10 @@ def load_grid(name: str, overrides: list[str] | None = None) -> GridSpec:
     """Read and validate a grid file; ``overrides`` are dotlist edits (``slurm.gpus=2``)."""
     path = grid_path(name)
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(GridSpec), OmegaConf.load(path),
-                                 OmegaConf.from_dotlist(overrides or []))
-        spec: GridSpec = OmegaConf.to_object(merged)  # type: ignore[assignment]
-    except Exception as err:  # omegaconf raises several types, all meaning a malformed file
+        contents = OmegaConf.load(path)
+    except Exception as err:  # a YAML syntax error: name the file
         raise ConfigError(f"{path}: {str(err).splitlines()[0]}") from None
+    spec = build(GridSpec, contents, overrides=overrides or [], context=str(path))
     spec.name = spec.name or path.stem
     for key in ("methods", "domains", "datasets", "seeds"):
         if not getattr(spec, key):

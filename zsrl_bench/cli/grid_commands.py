@@ -7,11 +7,11 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.paths import data_root, results_root
 from zsrl_bench.data.collect import collect
-from zsrl_bench.errors import UserError
-from zsrl_bench.grid import Cell, GridSpec, cells, load_grid, unregistered
-from zsrl_bench.launch import cell_state, launch_local, launch_slurm
-from zsrl_bench.paths import data_root, results_root
+from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
+from zsrl_bench.launch.runner import cell_state, launch_local, launch_slurm
 
 
 def _say(message: str) -> None:

@@ -8,8 +8,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
 
-from zsrl_bench.agent import Agent
-from zsrl_bench.errors import UserError
+from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.core.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,14 @@ A = TypeVar("A", bound=type)
 def register(name: str, config_cls: type, description: str = "") -> Callable[[A], A]:
     """Class decorator: ``@register("fb", FBConfig, "Forward-backward")`` on an Agent subclass."""
 
+    if not (isinstance(config_cls, type) and issubclass(config_cls, MethodConfig)):
+        raise TypeError(f"algorithm {name!r}: its config {config_cls!r} must be a dataclass "
+                        f"deriving from zsrl_bench.agents.protocol.MethodConfig")
+
     def wrap(agent_cls: A) -> A:
+        if not issubclass(agent_cls, Agent):
+            raise TypeError(f"algorithm {name!r}: {agent_cls.__name__} must derive from "
+                            f"zsrl_bench.agents.protocol.Agent")
         if name in _REGISTRY and _REGISTRY[name].agent_cls is not agent_cls:
             raise ValueError(f"algorithm {name!r} is registered twice "
                              f"({_REGISTRY[name].agent_cls.__module__} and {agent_cls.__module__})")
@@ -41,16 +48,22 @@ def register(name: str, config_cls: type, description: str = "") -> Callable[[A]
     return wrap
 
 
+PLUGIN_PACKAGE = "algorithms"  # where methods live; found by name, as plug-ins are
+
+
 def load_plugins() -> None:
-    """Import every module of the ``algorithms`` package so that each registers itself."""
+    """Import every module of the ``algorithms`` package so that each registers itself.
+
+    The package is imported by name (a plug-in lookup, like an entry point), so the agent layer
+    does not depend on the methods built on it.
+    """
     global _PLUGINS_LOADED
     if _PLUGINS_LOADED:
         return
-    import algorithms
-
-    for info in pkgutil.iter_modules(algorithms.__path__):
+    package = importlib.import_module(PLUGIN_PACKAGE)
+    for info in pkgutil.iter_modules(package.__path__):
         if not info.name.startswith("_"):
-            importlib.import_module(f"algorithms.{info.name}")
+            importlib.import_module(f"{PLUGIN_PACKAGE}.{info.name}")
     _PLUGINS_LOADED = True
 
 

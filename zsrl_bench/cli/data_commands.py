@@ -8,12 +8,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from zsrl_bench.atomic import write_json
+from zsrl_bench.core.atomic import write_json
+from zsrl_bench.core.paths import data_root, dataset_dir
 from zsrl_bench.data.collect import EpisodeReport, collect
 from zsrl_bench.data.dataset import load_raw
 from zsrl_bench.data.relabel import relabel
 from zsrl_bench.envs import check_tasks, get_domain
-from zsrl_bench.paths import data_root, dataset_dir
 
 
 @dataclass

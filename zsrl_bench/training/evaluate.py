@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from scipy.stats import trim_mean
 
-from zsrl_bench.agent import Agent
+from zsrl_bench.agents.protocol import Agent
 from zsrl_bench.envs import make_env
 
 
@@ -41,42 +41,43 @@ class TaskResult:
         return float(np.mean(self.returns))
 
 
-def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,
-             seed: int, step: int, device: torch.device | str = "cpu",
-             one_at_a_time: bool = False,
-             goal_by_task: dict[str, torch.Tensor] | None = None) -> list[TaskResult]:
-    """Roll out ``episodes`` episodes of each task with the policy pi(., z_task).
-
-    z_by_task: {task: z [d]}. ``one_at_a_time`` steps one env per network call (for benchmarks).
-    goal_by_task: {task: goal observation [o]} of a goal domain; an agent with
-    ``infer_z_from_goal_at(obs, goal)`` (SF family: phi(g) - phi(s)) then gets z at every step.
-    """
-    tasks = list(z_by_task)
-    envs, zs, owners = [], [], []
+def make_eval_envs(domain: str, tasks: list[str], episodes: int, seed: int, step: int
+                   ) -> tuple[list, list[int]]:
+    """The E = tasks x episodes environments of one evaluation and each one's task index."""
+    envs, owners = [], []
     for t, task in enumerate(tasks):
         for e in range(episodes):
             envs.append(make_env(domain, task, episode_seed(seed, step, t, e)))
-            zs.append(z_by_task[task])
             owners.append(t)
-    z = torch.stack(zs).to(device)  # [E, d]
+    return envs, owners
+
+
+def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,
+             seed: int, step: int, device: torch.device | str = "cpu",
+             goal_by_task: dict[str, torch.Tensor] | None = None) -> list[TaskResult]:
+    """Roll out ``episodes`` episodes of each task with the policy pi(., z_task), all at once.
+
+    z_by_task: {task: z [d]}. goal_by_task: {task: goal observation [o]} of a goal domain; an
+    agent whose ``goal_z_per_step`` is set (SF family: phi(g) - phi(s)) then gets z at every step.
+    """
+    tasks = list(z_by_task)
+    envs, owners = make_eval_envs(domain, tasks, episodes, seed, step)
+    z = torch.stack([z_by_task[tasks[t]] for t in owners]).to(device)  # [E, d]
     goals = None
-    if goal_by_task and hasattr(agent, "infer_z_from_goal_at"):
+    if goal_by_task and agent.goal_z_per_step:
         goals = torch.stack([goal_by_task[tasks[t]] for t in owners]).to(device)  # [E, o]
-    groups = [[i] for i in range(len(envs))] if one_at_a_time else [list(range(len(envs)))]
-    returns = np.zeros(len(envs))
-    for group in groups:
-        _rollout(agent, [envs[i] for i in group], z[group], returns, group, device,
-                 None if goals is None else goals[group])
+    returns = rollout(agent, envs, z, device, goals)
     return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
             for t, task in enumerate(tasks)]
 
 
-def _rollout(agent: Agent, envs: list, z: torch.Tensor, returns: np.ndarray, slots: list[int],
-             device: torch.device | str, goals: torch.Tensor | None = None) -> None:
-    """Step ``envs`` together until all are done; add rewards into ``returns[slots]``.
-
-    With ``goals`` [E, o], z is recomputed at each step by ``agent.infer_z_from_goal_at``.
+def rollout(agent: Agent, envs: list, z: torch.Tensor, device: torch.device | str,
+            goals: torch.Tensor | None = None) -> np.ndarray:
+    """Step ``envs`` together until all are done, one ``agent.act`` call per step for every
+    active env; returns each env's return [E]. z [E, d]; with ``goals`` [E, o], z is recomputed
+    at each step by ``agent.infer_z_from_goal_at``.
     """
+    returns = np.zeros(len(envs))
     obs = np.stack([env.reset() for env in envs])
     active = np.ones(len(envs), dtype=bool)
     while active.any():
@@ -86,6 +87,7 @@ def _rollout(agent: Agent, envs: list, z: torch.Tensor, returns: np.ndarray, slo
         actions = agent.act(obs_now, z_now).cpu().numpy()
         for j, i in enumerate(idx):
             next_obs, reward, done = envs[i].step(actions[j])
-            returns[slots[i]] += reward
+            returns[i] += reward
             obs[i] = next_obs
             active[i] = not done
+    return returns

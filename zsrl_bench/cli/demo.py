@@ -11,9 +11,9 @@ from __future__ import annotations
 import sys
 import time
 
-from zsrl_bench.grid import load_grid
-from zsrl_bench.grid_commands import GridConfig, ReportConfig, run_grid, run_report
-from zsrl_bench.paths import results_root
+from zsrl_bench.cli.grid_commands import GridConfig, ReportConfig, run_grid, run_report
+from zsrl_bench.core.paths import results_root
+from zsrl_bench.launch.grid import load_grid
 
 DEMO_REPS = 2000  # bootstrap replications: enough for a demo, 50,000 for real reports
 

@@ -22,7 +22,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from zsrl_bench.atomic import atomic_open, write_json, write_text
+from zsrl_bench.core.atomic import atomic_open, write_json, write_text
 
 PACKAGES = ("torch", "numpy", "mujoco", "dm-control", "gymnasium-robotics", "gymnasium", "minari",
             "h5py", "hydra-core", "omegaconf", "submitit", "pandas", "rliable", "matplotlib",
@@ -36,7 +36,7 @@ def now() -> str:
 
 def git_commit() -> str:
     """The repo's HEAD commit (with '-dirty' if the tree has changes), or 'unknown'."""
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
                              text=True, check=True, timeout=10).stdout.strip()

@@ -1,4 +1,4 @@
-"""The successor-feature agent machinery shared by SF-LAP and HILP.
+"""The successor-feature base that SF-LAP (``algorithms/sf_lap.py``) and HILP (``hilp.py``) share.
 
 A successor-feature (SF) method learns state features phi(s) in R^d by its own objective, and
 successor features psi(s, a, z) = E[sum_t gamma^t phi(s_{t+1}) | s, a, pi_z] with a TD3-style
@@ -25,11 +25,12 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from zsrl_bench import fb_losses
-from zsrl_bench.agent import Agent
-from zsrl_bench.batch import Batch
-from zsrl_bench.fb_agent import clamp_grads_
-from zsrl_bench.networks import ActorNet, ForwardNet, layout, polyak_update_, sqrt_d_normalize
+from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents.actor import deterministic_actor_step
+from zsrl_bench.agents.protocol import Agent, MethodConfig, build_seeded, successor_diagnostics
+from zsrl_bench.data.batch import Batch
+from zsrl_bench.nets.forward_backward import ActorNet, ForwardNet, fb_shaped_presets, layout
+from zsrl_bench.nets.layers import clamp_grads_, polyak_update_, sqrt_d_normalize
 
 # ---------------------------------------------------------------- pure functions
 
@@ -88,7 +89,7 @@ def successor_loss(psi: torch.Tensor, target: torch.Tensor, z: torch.Tensor,
 
 
 @dataclass
-class SFConfig:
+class SFConfig(MethodConfig):
     """Fields shared by SF methods. Defaults: zero-shot-rl's SF settings (SF-LAP)."""
 
     z_dim: int = 50  # dimension d of z, phi and psi
@@ -105,7 +106,6 @@ class SFConfig:
     lr_actor: float = 1e-4  # Adam learning rate of the actor
     lr_features: float = 5e-4  # Adam learning rate of the feature net(s) phi
     gamma: float = 0.98  # discount of the successor features
-    batch_size: int = 512  # transitions per update (read by the trainer)
     tau: float = 0.01  # Polyak rate of the target psi, applied after every update
     # prob. a sampled z is replaced by sqrt(d)*normalize(phi(s'_perm) Cov^-1) (Cov of the batch)
     z_mix_ratio: float = 0.5
@@ -117,27 +117,8 @@ class SFConfig:
     # ridge instead (no host sync on CUDA, ~1e-5 different in the mixed z)
     whiten_ridge: float = 0.0
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        # small nets for demos and laptop runs; same losses and rates
-        "demo": {
-            "psi_preprocessor_dims": (256, 128),
-            "psi_hidden_dim": 256,
-            "phi_hidden_dim": 128,
-            "actor_preprocessor_dims": (256, 128),
-            "actor_hidden_dim": 256,
-            "batch_size": 256,
-        },
-        # smallest nets, for smoke tests of the trainer and CLI on CPU
-        "tiny": {
-            "z_dim": 8,
-            "psi_preprocessor_dims": (32, 16),
-            "psi_hidden_dim": 32,
-            "phi_hidden_dim": 32,
-            "actor_preprocessor_dims": (32, 16),
-            "actor_hidden_dim": 32,
-            "batch_size": 32,
-        },
-    }
+    # small nets for demos and laptop runs ("demo"), smallest for smoke tests ("tiny")
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = fb_shaped_presets("psi", "phi_hidden_dim")
 
 
 class SFModel(nn.Module):
@@ -213,10 +194,8 @@ class SFAgentBase(Agent):
         self.device = torch.device(device)
         self.z_dim = cfg.z_dim
         self.action_dim = action_dim
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            model = self.model_cls(cfg, obs_dim, action_dim)
-        self.model = model.to(self.device)
+        self.model = build_seeded(seed, lambda: self.model_cls(cfg, obs_dim, action_dim)
+                                  ).to(self.device)
         self.target_successor = copy.deepcopy(self.model.successor_net).requires_grad_(False)
         self.psi_optimizer = torch.optim.Adam(self.model.successor_net.parameters(),
                                               lr=cfg.lr_psi, foreach=True)
@@ -281,20 +260,7 @@ class SFAgentBase(Agent):
         self.after_feature_step()
         return {"feature_loss": loss, **metrics}
 
-    def _update_actor(self, obs: torch.Tensor, z: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One actor step on -mean_i min_k psi_k(s, a~pi(s, z), z)^T z (noisy action)."""
-        cfg, actor = self.cfg, self.model.actor
-        action = actor.sample(obs, z, cfg.actor_noise_std, cfg.actor_noise_clip, self.generator)
-        psi = self.model.successor_net(obs, action, z)  # k x N x d
-        loss = -fb_losses.q_from_f(psi, z).min(0).values.mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        params = list(actor.parameters())
-        loss.backward(inputs=params)  # no weight gradients for psi
-        clamp_grads_(params, cfg.grad_clamp)
-        self.actor_optimizer.step()
-        return {"actor_loss": loss}
-
-    def update(self, batch: Batch, step: int) -> dict[str, torch.Tensor]:
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """z sampling -> psi step -> feature step -> actor step -> Polyak psi. 0-dim metrics.
 
         The cumulant (and the z mix) use the features before this update's feature step, as
@@ -305,11 +271,17 @@ class SFAgentBase(Agent):
         z = self._sample_z(cumulant)
         metrics = self._update_successor(batch, z, cumulant)
         metrics.update(self._update_features(batch))
-        metrics.update(self._update_actor(batch.obs, z))
+        m = self.model
+        metrics.update(deterministic_actor_step(m.actor, m.successor_net, self.actor_optimizer,
+                                                batch.obs, z, self.cfg.actor_noise_std,
+                                                self.cfg.actor_noise_clip, self.generator,
+                                                self.cfg.grad_clamp))
         polyak_update_(self.target_successor, self.model.successor_net, self.cfg.tau)
         return {key: value.detach() for key, value in metrics.items()}
 
     # ------------------------------------------------------------ inference
+
+    goal_z_per_step = True  # phi(g) - phi(s): the evaluator recomputes it at every step
 
     @torch.no_grad()
     def infer_z_from_goal_at(self, obs: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor:
@@ -326,10 +298,8 @@ class SFAgentBase(Agent):
         pi_z from (s0, a0). With orthonormal features (SF-LAP) it approximates the successor
         measure density projected on span(phi); otherwise it is a similarity score only.
         """
-        z_start = z.unsqueeze(0).expand(start_obs.shape[0], -1)  # n x d
-        z_state = z.unsqueeze(0).expand(state_obs.shape[0], -1)  # k x d
-        return {"M": self.model.m_values(start_obs, start_action, future_obs, z_start).reshape(-1),
-                "Q": self.model.q_values(state_obs, z_state)}
+        return successor_diagnostics(self.model, start_obs, start_action, future_obs, state_obs,
+                                     z)
 
     # ------------------------------------------------------------ checkpoints
 

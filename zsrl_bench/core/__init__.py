@@ -1,0 +1,1 @@
+"""Foundation: user errors, atomic file writes, data/results roots, the config builder."""

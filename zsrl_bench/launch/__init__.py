@@ -1,0 +1,1 @@
+"""Launching: grid files and their cells, local workers and Slurm through submitit."""

@@ -1,0 +1,1 @@
+"""Method-neutral network blocks: MLPs, ensembles, normalisation, the FB-family nets."""

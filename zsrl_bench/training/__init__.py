@@ -1,0 +1,1 @@
+"""Training: the offline trainer, batched zero-shot evaluation, M/Q diagnostics."""
