@@ -8,12 +8,12 @@
     score_matrices   {method: [runs, tasks]} normalised scores at a protocol's steps (rliable)
     aggregate_iqm, probability_of_improvement, performance_profiles: rliable with bootstrap CIs
 
-Protocols (REFERENCE §4): "best" takes, per cell, the evaluation step whose domain score averaged
-over the cell's seeds is highest (ties: the earliest) - selected by rollouts, so optimistic;
-"last" takes the cell's last evaluation. Both only consider steps every run of the cell has
-evaluated, so a cell's mean ± std is always over the same seeds at one step (while runs are
-still going, "last" is the last step they all reached). std is over seeds with ddof=1 (NaN for
-a single seed).
+Protocols (BREEZE paper, appendix on evaluation): "best" takes, per cell, the evaluation step
+whose domain score averaged over the cell's seeds is highest (ties: the earliest) - selected by
+rollouts, so optimistic; "last" takes the cell's last evaluation. Both only consider steps every
+run of the cell has evaluated, so a cell's mean ± std is always over the same seeds at one step
+(while runs are still going, "last" is the last step they all reached). std is over seeds with
+ddof=1 (NaN for a single seed).
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ import pandas as pd
 from rliable import library as rly
 from rliable import metrics
 
-CELL = ["method", "domain", "dataset", "regime"]
+from analysis.store import POOL_KEY  # what a table entry pools over seeds
+
 WHOLE = "whole_performance"  # the paper's row name for the domain score
 PROTOCOLS = ("best", "last")
 PROTOCOL_TITLES = {"best": "best evaluation during training (selected by rollouts: optimistic)",
@@ -69,7 +70,7 @@ def task_scores(returns: pd.DataFrame) -> pd.DataFrame:
 
 def domain_scores(tasks: pd.DataFrame) -> pd.DataFrame:
     """Per (run, step): the mean over tasks of the per-task IQM (column ``score``)."""
-    keys = ["run", *CELL, "seed", "step"]
+    keys = ["run", *POOL_KEY, "seed", "step"]
     return (tasks.groupby(keys, observed=True, sort=True)
             .agg(score=("iqm", "mean"), tasks=("task", "nunique")).reset_index())
 
@@ -81,22 +82,22 @@ def protocol_steps(domains: pd.DataFrame, protocol: str) -> pd.DataFrame:
     """
     if protocol not in PROTOCOLS:
         raise ValueError(f"protocol must be one of {PROTOCOLS}, not {protocol!r}")
-    n_runs = domains.groupby(CELL, observed=True)["run"].nunique().rename("n_runs")
-    per_step = (domains.groupby([*CELL, "step"], observed=True)
+    n_runs = domains.groupby(POOL_KEY, observed=True)["run"].nunique().rename("n_runs")
+    per_step = (domains.groupby([*POOL_KEY, "step"], observed=True)
                 .agg(seed_mean=("score", "mean"), n=("run", "nunique")).reset_index()
-                .merge(n_runs.reset_index(), on=CELL))
+                .merge(n_runs.reset_index(), on=POOL_KEY))
     common = per_step[per_step["n"] == per_step["n_runs"]]
     if protocol == "best":
-        ranked = common.sort_values([*CELL, "seed_mean", "step"],
-                                    ascending=[True] * len(CELL) + [False, True])
+        ranked = common.sort_values([*POOL_KEY, "seed_mean", "step"],
+                                    ascending=[True] * len(POOL_KEY) + [False, True])
     else:
-        ranked = common.sort_values([*CELL, "step"], ascending=[True] * len(CELL) + [False])
-    chosen = ranked.groupby(CELL, observed=True, sort=True).head(1)
-    return chosen[[*CELL, "step", "seed_mean"]].reset_index(drop=True)
+        ranked = common.sort_values([*POOL_KEY, "step"], ascending=[True] * len(POOL_KEY) + [False])
+    chosen = ranked.groupby(POOL_KEY, observed=True, sort=True).head(1)
+    return chosen[[*POOL_KEY, "step", "seed_mean"]].reset_index(drop=True)
 
 
 def _at_steps(frame: pd.DataFrame, steps: pd.DataFrame) -> pd.DataFrame:
-    return frame.merge(steps[[*CELL, "step"]], on=[*CELL, "step"])
+    return frame.merge(steps[[*POOL_KEY, "step"]], on=[*POOL_KEY, "step"])
 
 
 def cell_results(tasks: pd.DataFrame, runs: pd.DataFrame | None = None,
@@ -109,31 +110,31 @@ def cell_results(tasks: pd.DataFrame, runs: pd.DataFrame | None = None,
     with ``runs``, n_finished, n_runs and source.
     """
     domains = domain_scores(tasks)
-    max_step = domains.groupby(CELL, observed=True)["step"].max().rename("max_step")
+    max_step = domains.groupby(POOL_KEY, observed=True)["step"].max().rename("max_step")
     parts = []
     for protocol in protocols:
         steps = protocol_steps(domains, protocol)
-        per_task = (_at_steps(tasks, steps).groupby([*CELL, "task"], observed=True)["iqm"]
+        per_task = (_at_steps(tasks, steps).groupby([*POOL_KEY, "task"], observed=True)["iqm"]
                     .agg(mean="mean", std="std", n_seeds="count").reset_index())
-        whole = (_at_steps(domains, steps).groupby(CELL, observed=True)["score"]
+        whole = (_at_steps(domains, steps).groupby(POOL_KEY, observed=True)["score"]
                  .agg(mean="mean", std="std", n_seeds="count").reset_index())
         whole["task"] = WHOLE
         both = pd.concat([per_task.astype({"task": str}), whole], ignore_index=True)
-        both = both.merge(steps[[*CELL, "step"]], on=CELL)
+        both = both.merge(steps[[*POOL_KEY, "step"]], on=POOL_KEY)
         both["protocol"] = protocol
         parts.append(both)
-    out = pd.concat(parts, ignore_index=True).merge(max_step.reset_index(), on=CELL)
-    for name in CELL:
+    out = pd.concat(parts, ignore_index=True).merge(max_step.reset_index(), on=POOL_KEY)
+    for name in POOL_KEY:
         out[name] = out[name].astype(str)
     if runs is not None and len(runs):
         status = runs.assign(finished=runs["status"].astype(str) == "finished")
-        per_cell = (status.groupby(CELL, observed=True)
+        per_cell = (status.groupby(POOL_KEY, observed=True)
                     .agg(n_finished=("finished", "sum"), n_runs=("run", "count"),
                          source=("source", lambda s: ",".join(sorted(set(map(str, s))))))
                     .reset_index())
-        for name in CELL:
+        for name in POOL_KEY:
             per_cell[name] = per_cell[name].astype(str)
-        out = out.merge(per_cell, on=CELL, how="left")
+        out = out.merge(per_cell, on=POOL_KEY, how="left")
     columns = ["regime", "dataset", "domain", "method", "task", "protocol", "step", "mean", "std",
                "n_seeds", "max_step"]
     extra = [c for c in ("n_finished", "n_runs", "source") if c in out]
@@ -143,9 +144,9 @@ def cell_results(tasks: pd.DataFrame, runs: pd.DataFrame | None = None,
 
 def learning_curves(tasks: pd.DataFrame) -> pd.DataFrame:
     """Per cell and step: mean and std (ddof=1) over seeds of the domain score, and n_seeds."""
-    curves = (domain_scores(tasks).groupby([*CELL, "step"], observed=True)["score"]
+    curves = (domain_scores(tasks).groupby([*POOL_KEY, "step"], observed=True)["score"]
               .agg(mean="mean", std="std", n_seeds="count").reset_index())
-    for name in CELL:
+    for name in POOL_KEY:
         curves[name] = curves[name].astype(str)
     return curves
 

@@ -36,10 +36,10 @@ import yaml
 
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.training.trainer import TrainConfig, regime
+from zsrl_bench.records.runs import regime_name
 
-CELL = ["method", "domain", "dataset", "regime"]  # what a table cell pools over seeds
-RUN_KEY = [*CELL, "seed"]  # one run of a grid
+POOL_KEY = ["method", "domain", "dataset", "regime"]  # what a table entry pools over seeds
+RUN_KEY = [*POOL_KEY, "seed"]  # one run of a grid
 RETURN_COLUMNS = ["run", *RUN_KEY, "step", "task", "episode", "return"]
 CATEGORIES = ["run", "method", "domain", "dataset", "regime", "task"]
 RUN_CATEGORIES = ["run", "method", "domain", "dataset", "regime", "source", "status"]
@@ -109,7 +109,7 @@ def _run_row(path: Path, runs_root: Path, meta: dict[str, Any], train: dict[str,
         value = meta.get(key)
         return train.get(train_key) if value is None else value
 
-    cell_regime = meta.get("regime") or regime(TrainConfig(subsample=train.get("subsample")))
+    cell_regime = meta.get("regime") or regime_name(train.get("subsample"))
     steps = train.get("steps")
     return {"run": path.relative_to(runs_root).as_posix(),
             "method": str(pick("algorithm", "algorithm")), "domain": str(pick("domain", "domain")),
@@ -293,7 +293,7 @@ def config_cell(config: Mapping[str, Any]) -> tuple[str, str, str, str]:
     """(method, domain, dataset, regime) of a parsed config.yaml."""
     train = config.get("train") or {}
     return (str(train.get("algorithm")), str(train.get("domain")), str(train.get("dataset")),
-            regime(TrainConfig(subsample=train.get("subsample"))))
+            regime_name(train.get("subsample")))
 
 
 def check_poolable(runs_configs: Mapping[str, Mapping[str, Any]]) -> None:

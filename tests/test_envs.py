@@ -206,7 +206,8 @@ def test_quadruped_stand_jump_equal_hand_computation(z, tilt, expect_stand, expe
         assert 0.0 < ours["jump"] < 1.0
 
 
-JACO_TARGETS = {  # REFERENCE.md section 3, written out independently of zsrl_bench.envs.jaco
+# URLB custom_dmc_tasks/jaco.py targets, written out independently of zsrl_bench.envs.jaco
+JACO_TARGETS = {
     "reach_top_left": (-0.09, 0.09, 0.001), "reach_top_right": (0.09, 0.09, 0.001),
     "reach_bottom_left": (-0.09, -0.09, 0.001), "reach_bottom_right": (0.09, -0.09, 0.001),
 }

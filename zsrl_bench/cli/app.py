@@ -7,7 +7,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
-from zsrl_bench.cli import data_commands as commands
+import zsrl_bench.cli.data_commands as commands
 from zsrl_bench.cli.grid_commands import (
     GridConfig,
     ReportConfig,
@@ -69,9 +69,7 @@ def _usage() -> str:
 def _command_help(name: str, cmd: Command) -> str:
     lines = [f"usage: zsrl {name} [key=value ...]", "", "options (default):"]
     for f in fields(cmd.config_cls):  # type: ignore[arg-type]
-        default = f.default if f.default_factory is f.default_factory.__class__ else f.default
-        if callable(f.default_factory):  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
+        default = f.default_factory() if callable(f.default_factory) else f.default
         lines.append(f"  {f.name}={default}")
     return "\n".join(lines)
 

@@ -1,9 +1,10 @@
 """``make demo``: the demo grid end to end on this machine, then its report.
 
-The demo grid (``configs/grid/demo.yaml``) collects a small random-policy walker dataset, trains
-FB with the ``demo`` preset (smaller networks and batch than the paper; the output says so) for
-two seeds through the local launcher, and builds the report (tables and figures) from the run
-records. Paper settings are the defaults of ``zsrl train`` and the paper grids.
+The demo grid (``zsrl_bench/launch/grids/demo.yaml``) collects a small random-policy walker
+dataset, trains FB with the ``demo`` preset (smaller networks and batch than the paper; the
+output says so) for two seeds through the local launcher, and builds the report (tables and
+figures) from the run records. Paper settings are the defaults of ``zsrl train`` and the paper
+grids.
 """
 
 from __future__ import annotations

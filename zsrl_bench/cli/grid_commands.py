@@ -20,7 +20,7 @@ def _say(message: str) -> None:
 
 @dataclass
 class GridConfig:
-    grid: str = "demo"  # a name in configs/grid/ or a path to a grid YAML
+    grid: str = "demo"  # a shipped grid (zsrl_bench/launch/grids/) or a path to a grid YAML
     launcher: str = "local"  # local | slurm
     workers: int | None = None  # local parallel runs; default: one per CPU core (GPU on cuda)
     dry_run: bool = False  # print one `zsrl train ...` line per cell and exit

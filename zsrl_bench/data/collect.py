@@ -98,11 +98,6 @@ def run_episode(env: DomainEnv, policy: CollectionPolicy) -> dict[str, np.ndarra
     return episode
 
 
-def existing_episodes(buffer: Path) -> int:
-    """How many ExORL-named episodes a buffer already holds."""
-    return len(stored_episodes(buffer))
-
-
 def stored_episodes(buffer: Path) -> list[tuple[int, Path]]:
     """(index, path) of the ExORL-named episodes of a buffer, by episode index."""
     found = [(episode_index(p), p) for p in buffer.glob("*.npz")]

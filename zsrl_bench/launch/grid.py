@@ -1,7 +1,7 @@
 """Grids: method x domain x dataset x seed cells, each one ``zsrl train`` run.
 
-A grid is a YAML file in ``configs/grid/<name>.yaml`` (or any path) with the fields of
-:class:`GridSpec`. Every cell maps to one :class:`TrainConfig` and therefore to one run directory
+A grid is a YAML file shipped in ``zsrl_bench/launch/grids/<name>.yaml`` (or any path) with the
+fields of :class:`GridSpec`. Every cell maps to one :class:`TrainConfig` and therefore to one run directory
 (the trainer's default under ``results_root``), so reruns find their records.
 """
 
@@ -20,6 +20,9 @@ from zsrl_bench.core.errors import UserError
 from zsrl_bench.training.trainer import TrainConfig, default_run_dir, regime
 
 GRID_DIR = Path(__file__).resolve().parent / "grids"  # the grid files shipped in the package
+# TrainConfig fields that a grid sets from its own fields, so ``train:`` may not set them
+GRID_OWNED = {"algorithm": "methods", "domain": "domains", "dataset": "datasets",
+              "seed": "seeds", "source": "source", "subsample": "subsample"}
 
 
 @dataclass
@@ -107,7 +110,7 @@ def _format(value: Any) -> str:
 
 
 def grid_path(name: str) -> Path:
-    """``configs/grid/<name>.yaml``, or ``name`` itself when it is a path to a file."""
+    """The shipped ``grids/<name>.yaml``, or ``name`` itself when it is a path to a YAML file."""
     candidate = Path(name)
     if candidate.suffix in (".yaml", ".yml") and candidate.is_file():
         return candidate
@@ -144,6 +147,10 @@ def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None
         if unknown:
             raise ConfigError(f"grid {spec.name}: unknown train option(s) {unknown}; known: "
                               f"{', '.join(sorted(known))}")
+        owned = sorted(set(base) & set(GRID_OWNED))
+        if owned:
+            raise ConfigError(f"grid {spec.name}: train option(s) {owned} are the grid's own "
+                              f"fields ({GRID_OWNED[owned[0]]}); set them there, not in train:")
         for domain in spec.domains:
             for dataset in spec.datasets:
                 for seed in spec.seeds:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from zsrl_bench.launch.grid import Cell, GridSpec
-from zsrl_bench.records.lock import is_locked
+from zsrl_bench.records.lock import RunLocked, is_locked
 from zsrl_bench.records.runs import RunRecord
 
 EXIT_LOCKED = 3  # `zsrl train` exit code when another process holds the run's lock
@@ -109,12 +109,17 @@ class TrainJob:
         self.argv = argv
 
     def __call__(self) -> int:
-        from zsrl_bench.cli.app import main
+        """Train the cell in this process (the trainer directly, no CLI); a failed run raises
+        ``RunFailed`` so that the job is marked failed. Returns 0, or EXIT_LOCKED when another
+        process holds the run's lock."""
+        from zsrl_bench.core.config import parse
+        from zsrl_bench.training.trainer import TrainConfig, run_train
 
-        code = main(["train", *self.argv, "progress=false"])
-        if code not in (0, EXIT_LOCKED):
-            raise RuntimeError(f"zsrl train {' '.join(self.argv)} exited with {code}")
-        return code
+        try:
+            run_train(parse(TrainConfig, [*self.argv, "progress=false"]))
+        except RunLocked:
+            return EXIT_LOCKED
+        return 0
 
     def checkpoint(self) -> object:
         import submitit

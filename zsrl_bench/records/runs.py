@@ -115,3 +115,10 @@ class RunRecord:
             writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
             writer.writeheader()
             writer.writerows(rows)
+
+
+def regime_name(subsample: int | None) -> str:
+    """A run's data regime: ``full``, or the subsample size in thousands (``100k``)."""
+    if not subsample:
+        return "full"
+    return f"{subsample // 1000}k" if subsample % 1000 == 0 else f"sub{subsample}"

@@ -31,7 +31,14 @@ from zsrl_bench.data.reward_set import REWARD_SET_SIZE, reward_sets
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.envs import check_tasks, get_domain
 from zsrl_bench.records.lock import RunLock
-from zsrl_bench.records.runs import EVAL_COLUMNS, RunRecord, git_commit, now, package_versions
+from zsrl_bench.records.runs import (
+    EVAL_COLUMNS,
+    RunRecord,
+    git_commit,
+    now,
+    package_versions,
+    regime_name,
+)
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate
 
@@ -68,9 +75,7 @@ class RunFailed(RuntimeError):
 
 def regime(cfg: TrainConfig) -> str:
     """``full`` or the subsample size in thousands (``100k``)."""
-    if not cfg.subsample:
-        return "full"
-    return f"{cfg.subsample // 1000}k" if cfg.subsample % 1000 == 0 else f"sub{cfg.subsample}"
+    return regime_name(cfg.subsample)
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
