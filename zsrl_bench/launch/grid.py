@@ -1,8 +1,8 @@
 """Grids: method x domain x dataset x seed cells, each one ``zsrl train`` run.
 
 A grid is a YAML file shipped in ``zsrl_bench/launch/grids/<name>.yaml`` (or any path) with the
-fields of :class:`GridSpec`. Every cell maps to one :class:`TrainConfig` and therefore to one run directory
-(the trainer's default under ``results_root``), so reruns find their records.
+fields of :class:`GridSpec`. Every cell maps to one :class:`TrainConfig` and therefore to one
+run directory (the trainer's default under ``results_root``), so reruns find their records.
 """
 
 from __future__ import annotations
