@@ -1,9 +1,9 @@
-"""Agent-API checks shared by the per-method tests (tiny configs, CPU, a few updates each)."""
+"""Helpers for the agent tests: fake datasets and batches, checkpoint round trips, an update check
+(the shared contract checks themselves are in tests/test_contract.py)."""
 
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
 from types import SimpleNamespace
 
 import pytest
@@ -75,12 +75,6 @@ def tensors_of(state: object) -> list[torch.Tensor]:
     return []
 
 
-def new_agent(factory: Callable[[int], Agent], seed: int) -> Agent:
-    agent = factory(seed)
-    agent.attach_dataset(fake_dataset())
-    return agent
-
-
 def check_update(agent: Agent, batch: Batch, nets: list[torch.nn.Module],
                  expected_metrics: set[str]) -> dict[str, torch.Tensor]:
     """One update changes every parameter of ``nets``; metrics are finite, detached, 0-dim."""
@@ -94,41 +88,3 @@ def check_update(agent: Agent, batch: Batch, nets: list[torch.nn.Module],
         assert isinstance(value, torch.Tensor) and value.dim() == 0, name
         assert not value.requires_grad and torch.isfinite(value), name
     return metrics
-
-
-def check_same_seed_bit_identical(factory: Callable[[int], Agent], batch: Batch) -> None:
-    """Two agents with one seed are bit-identical after 3 updates; another seed differs."""
-    agents = [new_agent(factory, 7) for _ in range(2)]
-    metrics = [[a.update(batch) for step in range(3)] for a in agents]
-    for p, q in zip(tensors_of(agents[0].state_dict()), tensors_of(agents[1].state_dict()),
-                    strict=True):
-        assert torch.equal(p, q)
-    assert all(torch.equal(metrics[0][-1][k], metrics[1][-1][k]) for k in metrics[0][-1])
-    other = tensors_of(new_agent(factory, 8).model.state_dict())
-    assert not all(torch.equal(p, q) for p, q in
-                   zip(other, tensors_of(agents[0].model.state_dict()), strict=True))
-
-
-def check_save_load(factory: Callable[[int], Agent], batch: Batch) -> None:
-    """save -> load gives identical actions and an identical next update."""
-    agent = new_agent(factory, 1)
-    for _step in range(2):
-        agent.update(batch)
-    restored = new_agent(factory, 99)
-    restored.load_state_dict(roundtrip(agent.state_dict()))
-    z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
-    z = z.expand(len(batch), -1)
-    assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
-    m1, m2 = agent.update(batch), restored.update(batch)
-    assert all(torch.equal(m1[k], m2[k]) for k in m1)
-    for p, q in zip(tensors_of(agent.state_dict()), tensors_of(restored.state_dict()),
-                    strict=True):
-        assert torch.equal(p, q)
-
-
-def check_init_keeps_global_rng(factory: Callable[[int], Agent]) -> None:
-    torch.manual_seed(123)
-    expected = torch.rand(3)
-    torch.manual_seed(123)
-    factory(0)
-    assert torch.equal(torch.rand(3), expected)

@@ -310,37 +310,6 @@ def test_update_changes_parameters_metrics_finite_and_acts(overrides):
     assert actions.shape == (len(batch), ACTION_DIM) and actions.abs().max() <= 1
 
 
-def test_same_seed_is_bit_identical_and_global_rng_untouched():
-    batch = make_batch()
-    torch.manual_seed(123)
-    expected = torch.rand(3)
-    torch.manual_seed(123)
-    agents = [make_agent(seed=7) for _ in range(2)]
-    metrics = [[a.update(batch) for step in range(3)] for a in agents]
-    assert torch.equal(torch.rand(3), expected)  # init and dropout left the global RNG alone
-    for p, q in zip(params_of(agents[0]), params_of(agents[1]), strict=True):
-        assert torch.equal(p, q)
-    assert all(torch.equal(metrics[0][-1][k], metrics[1][-1][k]) for k in metrics[0][-1])
-    other = make_agent(seed=8)
-    assert not torch.equal(params_of(other)[0], params_of(agents[0])[0])
-
-
-def test_save_load_gives_identical_actions_and_updates():
-    batch = make_batch()
-    agent = make_agent(seed=1)
-    for _step in range(2):
-        agent.update(batch)
-    restored = BreezeAgent(tiny_config(), OBS_DIM, ACTION_DIM, "cpu", seed=99)  # no stats set
-    restored.load_state_dict(roundtrip(agent.state_dict()))
-    assert torch.equal(restored.model.obs_scale, torch.full((OBS_DIM,), 2.0 + 1e-5))
-    z = agent.infer_z_from_goal(batch.obs[0]).expand(len(batch), -1)
-    assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
-    m1, m2 = agent.update(batch), restored.update(batch)
-    assert all(torch.equal(m1[k], m2[k]) for k in m1)
-    for p, q in zip(params_of(agent), params_of(restored), strict=True):
-        assert torch.equal(p, q)
-
-
 def test_model_alone_acts_from_agent_checkpoint():
     cfg = tiny_config()
     agent = make_agent(seed=2)

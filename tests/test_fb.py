@@ -155,40 +155,6 @@ def test_update_changes_parameters_and_metrics_are_finite_tensors(q_loss, arch):
         assert not value.requires_grad and torch.isfinite(value), name
 
 
-def test_same_seed_is_bit_identical_after_three_updates():
-    batch = make_batch()
-    agents = [FBAgent(tiny_config(), OBS_DIM, ACTION_DIM, "cpu", seed=7) for _ in range(2)]
-    metrics = [[a.update(batch) for step in range(3)] for a in agents]
-    for p, q in zip(params_of(agents[0]), params_of(agents[1]), strict=True):
-        assert torch.equal(p, q)
-    assert all(torch.equal(metrics[0][-1][k], metrics[1][-1][k]) for k in metrics[0][-1])
-    other = FBAgent(tiny_config(), OBS_DIM, ACTION_DIM, "cpu", seed=8)
-    assert not torch.equal(params_of(other)[0], params_of(agents[0])[0])
-
-
-def test_init_does_not_touch_global_rng():
-    torch.manual_seed(123)
-    expected = torch.rand(3)
-    torch.manual_seed(123)
-    FBAgent(tiny_config(), OBS_DIM, ACTION_DIM, "cpu", seed=0)
-    assert torch.equal(torch.rand(3), expected)
-
-
-def test_save_load_gives_identical_actions_and_updates():
-    batch, cfg = make_batch(), tiny_config()
-    agent = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=1)
-    for _step in range(2):
-        agent.update(batch)
-    restored = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=99)
-    restored.load_state_dict(roundtrip(agent.state_dict()))
-    z = agent.infer_z_from_goal(batch.obs[0]).expand(len(batch), -1)
-    assert torch.equal(agent.act(batch.obs, z), restored.act(batch.obs, z))
-    m1, m2 = agent.update(batch), restored.update(batch)
-    assert all(torch.equal(m1[k], m2[k]) for k in m1)
-    for p, q in zip(params_of(agent), params_of(restored), strict=True):
-        assert torch.equal(p, q)
-
-
 def test_model_alone_loads_from_agent_checkpoint():
     cfg = tiny_config()
     agent = FBAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed=2)

@@ -15,9 +15,6 @@ from tests.agent_checks import (
     ACTION_DIM,
     EPISODE,
     OBS_DIM,
-    check_init_keeps_global_rng,
-    check_same_seed_bit_identical,
-    check_save_load,
     check_update,
     fake_dataset,
     make_batch,
@@ -199,14 +196,6 @@ def test_update_changes_parameters_and_metrics_are_finite(q_loss, feature_type):
     for key, value in agent.target_phi.state_dict().items():
         expected = (1 - tau) * target_before[key] + tau * phi_before[key]
         assert torch.allclose(value, expected, atol=1e-7), key
-
-
-def test_same_seed_save_load_and_global_rng():
-    batch = make_batch()
-    factory = lambda seed: tiny_agent(seed)  # noqa: E731
-    check_same_seed_bit_identical(factory, batch)
-    check_save_load(factory, batch)
-    check_init_keeps_global_rng(factory)
 
 
 def test_model_alone_loads_from_agent_checkpoint():

@@ -13,9 +13,6 @@ from algorithms.successor_features import lstsq_z, min_head, successor_loss, whi
 from tests.agent_checks import (
     ACTION_DIM,
     OBS_DIM,
-    check_init_keeps_global_rng,
-    check_same_seed_bit_identical,
-    check_save_load,
     check_update,
     make_batch,
     one_thread,  # noqa: F401 (fixture)
@@ -112,13 +109,6 @@ def test_update_changes_parameters_and_metrics_are_finite(q_loss):
     check_update(agent, make_batch(), nets,
                  {"sf_loss", "feature_loss", "lap_temporal_loss", "lap_ortho_loss",
                   "actor_loss", "Q_mean", "phi_norm"})
-
-
-def test_same_seed_save_load_and_global_rng():
-    batch = make_batch()
-    check_same_seed_bit_identical(tiny_agent, batch)
-    check_save_load(tiny_agent, batch)
-    check_init_keeps_global_rng(tiny_agent)
 
 
 def test_model_alone_loads_from_agent_checkpoint():

@@ -14,9 +14,6 @@ from algorithms.vcfb import VCFBAgent, VCFBConfig
 from tests.agent_checks import (
     ACTION_DIM,
     OBS_DIM,
-    check_init_keeps_global_rng,
-    check_same_seed_bit_identical,
-    check_save_load,
     check_update,
     make_batch,
     one_thread,  # noqa: F401 (fixture)
@@ -156,15 +153,6 @@ def test_update_changes_parameters_and_metrics_are_finite(name):
                             "alpha_loss", "actor_loss", "M_diag", "Q_mean"})
     assert agent.log_alpha.item() != 0.0
     assert metrics["alpha"].item() == pytest.approx(math.exp(agent.log_alpha.item()))
-
-
-@pytest.mark.parametrize("name", sorted(METHODS))
-def test_same_seed_save_load_and_global_rng(name):
-    batch = make_batch()
-    factory = lambda seed: tiny_agent(name, seed)  # noqa: E731
-    check_same_seed_bit_identical(factory, batch)
-    check_save_load(factory, batch)
-    check_init_keeps_global_rng(factory)
 
 
 def test_diagnostics_shapes():

@@ -1,0 +1,126 @@
+"""The method contract, checked once for every registered method (``registry.names()``).
+
+Each method is trained through the real CLI (``zsrl train ... preset=tiny steps=4``) and its
+agent is held to the shared checks: finite, detached 0-dim metrics that change the model; the
+same seed gives bit-identical runs and leaves the global RNG alone; save -> load gives identical
+actions and an identical next update (dataset statistics travel in the checkpoint); the config
+derives from ``MethodConfig``. Method-specific behaviour lives in each method's own test file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.agent_checks import (
+    ACTION_DIM,
+    OBS_DIM,
+    fake_dataset,
+    make_batch,
+    one_thread,  # noqa: F401 (fixture)
+    roundtrip,
+    tensors_of,
+)
+from zsrl_bench import cli
+from zsrl_bench.agents import registry
+from zsrl_bench.agents.protocol import Agent, MethodConfig
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+METHODS = registry.names()
+
+
+def tiny_agent(name: str, seed: int, stats: bool = True) -> Agent:
+    spec = registry.get(name)
+    cfg = dataclasses.replace(spec.config_cls(), **spec.config_cls.PRESETS["tiny"])
+    agent = spec.agent_cls(cfg, OBS_DIM, ACTION_DIM, "cpu", seed)
+    data = fake_dataset()
+    agent.attach_dataset(data)
+    if stats:
+        agent.set_dataset_stats(data.observations.mean(0), data.observations.std(0) + 0.5,
+                                torch.full((ACTION_DIM,), 0.1), torch.full((ACTION_DIM,), 0.5))
+    return agent
+
+
+def test_every_method_declares_the_contract():
+    assert set(METHODS) >= {"fb", "vcfb", "mcfb", "sf_lap", "hilp", "breeze"}
+    for name in METHODS:
+        spec = registry.get(name)
+        assert issubclass(spec.config_cls, MethodConfig) and issubclass(spec.agent_cls, Agent)
+        assert {"demo", "tiny"} <= set(spec.config_cls.PRESETS), name
+        cfg = spec.config_cls()
+        for preset in spec.config_cls.PRESETS.values():
+            dataclasses.replace(cfg, **preset)  # every preset key is a field
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_update_metrics_are_finite_detached_scalars_that_change_the_model(name):
+    agent = tiny_agent(name, seed=0)
+    before = [t.clone() for t in tensors_of(agent.model.state_dict())]
+    metrics = agent.update(make_batch())
+    assert metrics
+    for key, value in metrics.items():
+        assert isinstance(value, torch.Tensor) and value.dim() == 0, key
+        assert not value.requires_grad and torch.isfinite(value), key
+    after = tensors_of(agent.model.state_dict())
+    assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_same_seed_is_bit_identical_and_the_global_rng_is_untouched(name):
+    batch = make_batch()
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    agents = [tiny_agent(name, seed=7) for _ in range(2)]
+    metrics = [[agent.update(batch) for _ in range(3)] for agent in agents]
+    assert torch.equal(torch.rand(3), expected)  # init and updates left the global RNG alone
+    for p, q in zip(tensors_of(agents[0].state_dict()), tensors_of(agents[1].state_dict()),
+                    strict=True):
+        assert torch.equal(p, q)
+    assert all(torch.equal(metrics[0][-1][k], metrics[1][-1][k]) for k in metrics[0][-1])
+    other = tensors_of(tiny_agent(name, seed=8).model.state_dict())
+    assert not all(torch.equal(p, q) for p, q in
+                   zip(other, tensors_of(agents[0].model.state_dict()), strict=True))
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_save_load_gives_identical_actions_and_next_update(name):
+    batch = make_batch()
+    agent = tiny_agent(name, seed=1)
+    for _ in range(2):
+        agent.update(batch)
+    restored = tiny_agent(name, seed=99, stats=False)  # statistics must come from the checkpoint
+    restored.load_state_dict(roundtrip(agent.state_dict()))
+    z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
+    assert z.shape == (agent.z_dim,)
+    assert math.isclose(float(z.norm()), math.sqrt(agent.z_dim), rel_tol=1e-4)
+    z = z.expand(len(batch), -1)
+    actions = agent.act(batch.obs, z)
+    assert actions.shape == (len(batch), ACTION_DIM) and actions.abs().max() <= 1
+    assert torch.equal(actions, restored.act(batch.obs, z))
+    m1, m2 = agent.update(batch), restored.update(batch)
+    assert all(torch.equal(m1[k], m2[k]) for k in m1)
+    for p, q in zip(tensors_of(agent.state_dict()), tensors_of(restored.state_dict()),
+                    strict=True):
+        assert torch.equal(p, q)
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_trains_through_the_cli(name, collected_root: Path, tmp_path: Path):
+    run = tmp_path / name
+    code = cli.main(["train", f"algorithm={name}", "domain=walker", "dataset=random",
+                     "source=local", "preset=tiny", "steps=4", "eval_every=4", "log_every=2",
+                     "eval_episodes=1", "tasks=[stand]", "reward_set_size=100",
+                     "progress=false", f"run_dir={run}", f"data_root={collected_root}"])
+    assert code == 0
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["status"] == "finished" and meta["step"] == 4 and meta["algorithm"] == name
+    rows = (run / "train.csv").read_text().splitlines()
+    assert len(rows) == 3  # header, steps 2 and 4
+    final = json.loads((run / "final.json").read_text())
+    assert 0 <= final["last"]["tasks"]["stand"]["iqm"] <= 1000
