@@ -21,9 +21,9 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from zsrl_bench.agents import losses as fb_losses
-from zsrl_bench.agents.actor import deterministic_actor_step
-from zsrl_bench.agents.protocol import Agent, MethodConfig, build_seeded, successor_diagnostics
+from zsrl_bench.agents import losses
+from zsrl_bench.agents.actor import deterministic_actor_step, policy_q
+from zsrl_bench.agents.protocol import Agent, MethodConfig, successor_diagnostics
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import (
@@ -106,13 +106,12 @@ class FBModel(nn.Module):
         """min_k F_k(s, a, z)^T B(s+): obs [n, o], action [n, a], future_obs [m, o], z [n, d]
         -> [n, m]."""
         f = self.forward_net(obs, action, z)  # k x n x d
-        return fb_losses.m_matrix(f, self.backward_net(future_obs)).min(0).values
+        return losses.m_matrix(f, self.backward_net(future_obs)).min(0).values
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """min_k F_k(s, pi(s, z), z)^T z with the mean action: obs [n, o], z [n, d] -> [n]."""
-        f = self.forward_net(obs, self.actor(obs, z), z)  # k x n x d
-        return fb_losses.q_from_f(f, z).min(0).values
+        return policy_q(self.forward_net, self.actor, obs, z)
 
 
 @register("fb", FBConfig, "Forward-backward representations (Touati & Ollivier 2021)")
@@ -129,11 +128,8 @@ class FBAgent(Agent):
 
     def __init__(self, cfg: FBConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
-        self.cfg = cfg
-        self.device = torch.device(device)
-        self.z_dim = cfg.z_dim
-        self.action_dim = action_dim
-        self.model = build_seeded(seed, lambda: FBModel(cfg, obs_dim, action_dim)).to(self.device)
+        self._init_common(cfg, action_dim, device, seed,
+                          lambda: FBModel(cfg, obs_dim, action_dim))
         self.target_forward = copy.deepcopy(self.model.forward_net).requires_grad_(False)
         self.target_backward = copy.deepcopy(self.model.backward_net).requires_grad_(False)
         self.fb_optimizer = torch.optim.Adam(
@@ -141,14 +137,12 @@ class FBAgent(Agent):
              {"params": self.model.backward_net.parameters(), "lr": cfg.lr_b}], foreach=True)
         self.actor_optimizer = torch.optim.Adam(self.model.actor.parameters(), lr=cfg.lr_actor,
                                                 foreach=True)
-        self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(seed)
 
     def _sample_z(self, batch: Batch) -> torch.Tensor:
         """Training z's [N, d]: Gaussian on the sphere, mixed with B of permuted batch states."""
         mix_obs = batch.next_obs if self.cfg.use_next_obs_for_z_mix else batch.obs
-        return fb_losses.sample_z(len(batch), self.z_dim, self.generator, mix_obs=mix_obs,
-                                  embed=self.model.backward_net, mix_ratio=self.cfg.z_mix_ratio)
+        return losses.sample_z(len(batch), self.z_dim, self.generator, mix_obs=mix_obs,
+                               embed=self.model.backward_net, mix_ratio=self.cfg.z_mix_ratio)
 
     def extra_fb_loss(self, batch: Batch, z: torch.Tensor, f: torch.Tensor, b: torch.Tensor,
                       m_mat: torch.Tensor) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
@@ -168,21 +162,21 @@ class FBAgent(Agent):
                                          cfg.actor_noise_clip, self.generator)
             target_f = self.target_forward(batch.next_obs, next_action, z)  # k x N x d
             target_b = self.target_backward(batch.next_obs)  # N x d
-            target_m = fb_losses.m_matrix(target_f, target_b).min(0).values  # N x N
+            target_m = losses.m_matrix(target_f, target_b).min(0).values  # N x N
 
         f = m.forward_net(batch.obs, batch.action, z)  # k x N x d
         b = m.backward_net(batch.next_obs)  # N x d
-        m_mat = fb_losses.m_matrix(f, b)  # k x N x N
-        loss_fb = fb_losses.fb_loss(m_mat, target_m, cfg.gamma)
-        loss_ortho = fb_losses.orthonormality_loss(b)
+        m_mat = losses.m_matrix(f, b)  # k x N x N
+        loss_fb = losses.fb_loss(m_mat, target_m, cfg.gamma)
+        loss_ortho = losses.orthonormality_loss(b)
         total = loss_fb + cfg.ortho_coef * loss_ortho
-        q = fb_losses.q_from_f(f, z)  # k x N
+        q = losses.q_from_f(f, z)  # k x N
         metrics = {"fb_loss": loss_fb, "ortho_loss": loss_ortho}
         if cfg.q_loss:
             with torch.no_grad():
-                next_q = fb_losses.q_from_f(target_f, z).min(0).values  # N
-                target_q = fb_losses.implicit_reward(b.detach(), z) + cfg.gamma * next_q
-            loss_q = fb_losses.q_loss(q, target_q)
+                next_q = losses.q_from_f(target_f, z).min(0).values  # N
+                target_q = losses.implicit_reward(b.detach(), z) + cfg.gamma * next_q
+            loss_q = losses.q_loss(q, target_q)
             total = total + cfg.q_loss_coef * loss_q
             metrics["q_loss"] = loss_q
         extra, extra_metrics = self.extra_fb_loss(batch, z, f, b, m_mat)
@@ -198,8 +192,8 @@ class FBAgent(Agent):
 
         m_det = m_mat.detach()
         metrics.update({
-            "M_diag": fb_losses.diag_mean(m_det).mean(),
-            "M_offdiag": fb_losses.offdiag_mean(m_det).mean(),
+            "M_diag": losses.diag_mean(m_det).mean(),
+            "M_offdiag": losses.offdiag_mean(m_det).mean(),
             "target_M": target_m.mean(),
             "B_norm": b.detach().norm(dim=-1).mean(),
             "Q_mean": q.detach().min(0).values.mean(),

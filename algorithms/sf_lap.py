@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
-from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents import losses
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import StateEmbedding
@@ -32,7 +32,7 @@ def laplacian_loss(phi: torch.Tensor, next_phi: torch.Tensor, per_dim: bool = Tr
     """
     squared = (phi - next_phi).pow(2)  # N x d
     temporal = squared.mean() if per_dim else squared.sum(-1).mean()
-    ortho = fb_losses.orthonormality_loss(phi)
+    ortho = losses.orthonormality_loss(phi)
     return temporal + ortho, temporal, ortho
 
 

@@ -25,9 +25,9 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from zsrl_bench.agents import losses as fb_losses
-from zsrl_bench.agents.actor import deterministic_actor_step
-from zsrl_bench.agents.protocol import Agent, MethodConfig, build_seeded, successor_diagnostics
+from zsrl_bench.agents import losses
+from zsrl_bench.agents.actor import deterministic_actor_step, policy_q
+from zsrl_bench.agents.protocol import Agent, MethodConfig, successor_diagnostics
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import ActorNet, ForwardNet, fb_shaped_presets, layout
 from zsrl_bench.nets.layers import clamp_grads_, polyak_update_, sqrt_d_normalize
@@ -79,7 +79,7 @@ def successor_loss(psi: torch.Tensor, target: torch.Tensor, z: torch.Tensor,
     otherwise sum_k mean_{i, c} (psi_k,ic - target_ic)^2 (every feature dimension).
     """
     if q_loss:
-        q = fb_losses.q_from_f(psi, z)  # k x N
+        q = losses.q_from_f(psi, z)  # k x N
         target_q = (target * z).sum(-1)  # N
         return (q - target_q).pow(2).mean(-1).sum()
     return (psi - target).pow(2).mean(dim=(-2, -1)).sum()
@@ -166,14 +166,13 @@ class SFModel(nn.Module):
         """psi_k*(s, a, z)^T phi(s+), k* the min-Q head: obs [n, o], action [n, a],
         future_obs [m, o], z [n, d] -> [n, m]."""
         psi = self.successor_net(obs, action, z)  # k x n x d
-        psi_min = min_head(psi, fb_losses.q_from_f(psi, z))  # n x d
+        psi_min = min_head(psi, losses.q_from_f(psi, z))  # n x d
         return psi_min @ self.features(future_obs).T
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """min_k psi_k(s, pi(s, z), z)^T z with the mean action: obs [n, o], z [n, d] -> [n]."""
-        psi = self.successor_net(obs, self.actor(obs, z), z)  # k x n x d
-        return fb_losses.q_from_f(psi, z).min(0).values
+        return policy_q(self.successor_net, self.actor, obs, z)
 
 
 class SFAgentBase(Agent):
@@ -190,12 +189,8 @@ class SFAgentBase(Agent):
 
     def __init__(self, cfg: SFConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
-        self.cfg = cfg
-        self.device = torch.device(device)
-        self.z_dim = cfg.z_dim
-        self.action_dim = action_dim
-        self.model = build_seeded(seed, lambda: self.model_cls(cfg, obs_dim, action_dim)
-                                  ).to(self.device)
+        self._init_common(cfg, action_dim, device, seed,
+                          lambda: self.model_cls(cfg, obs_dim, action_dim))
         self.target_successor = copy.deepcopy(self.model.successor_net).requires_grad_(False)
         self.psi_optimizer = torch.optim.Adam(self.model.successor_net.parameters(),
                                               lr=cfg.lr_psi, foreach=True)
@@ -203,8 +198,6 @@ class SFAgentBase(Agent):
                                                 foreach=True)
         self.feature_optimizer = torch.optim.Adam(self.model.features.parameters(),
                                                   lr=cfg.lr_features, foreach=True)
-        self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(seed)
 
     # ------------------------------------------------------------ hooks
 
@@ -225,9 +218,9 @@ class SFAgentBase(Agent):
         """Training z's [N, d]: Gaussian on the sphere, rows mixed with whitened cumulants of
         permuted transitions (cumulant [N, d], computed without gradient)."""
         ridge = self.cfg.whiten_ridge
-        return fb_losses.sample_z(cumulant.shape[0], self.z_dim, self.generator,
-                                  mix_obs=cumulant, embed=lambda phi: whiten_features(phi, ridge),
-                                  mix_ratio=self.cfg.z_mix_ratio)
+        return losses.sample_z(cumulant.shape[0], self.z_dim, self.generator,
+                               mix_obs=cumulant, embed=lambda phi: whiten_features(phi, ridge),
+                               mix_ratio=self.cfg.z_mix_ratio)
 
     def _update_successor(self, batch: Batch, z: torch.Tensor,
                           cumulant: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -237,7 +230,7 @@ class SFAgentBase(Agent):
             next_action = m.actor.sample(batch.next_obs, z, cfg.actor_noise_std,
                                          cfg.actor_noise_clip, self.generator)
             next_psi = self.target_successor(batch.next_obs, next_action, z)  # k x N x d
-            next_psi_min = min_head(next_psi, fb_losses.q_from_f(next_psi, z))  # N x d
+            next_psi_min = min_head(next_psi, losses.q_from_f(next_psi, z))  # N x d
             target = cumulant + cfg.gamma * next_psi_min  # N x d
         psi = m.successor_net(batch.obs, batch.action, z)  # k x N x d
         loss = successor_loss(psi, target, z, cfg.q_loss)
@@ -247,7 +240,7 @@ class SFAgentBase(Agent):
         clamp_grads_(params, cfg.grad_clamp)
         self.psi_optimizer.step()
         return {"sf_loss": loss,
-                "Q_mean": fb_losses.q_from_f(psi.detach(), z).min(0).values.mean(),
+                "Q_mean": losses.q_from_f(psi.detach(), z).min(0).values.mean(),
                 "target_Q": (target * z).sum(-1).mean(),
                 "phi_norm": cumulant.norm(dim=-1).mean()}
 

@@ -21,7 +21,7 @@ from algorithms.conservative_fb import (
     ConservativeFBConfig,
     logsumexp_penalty,
 )
-from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents import losses
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 
@@ -39,5 +39,5 @@ class VCFBAgent(ConservativeFBAgent):
                 b: torch.Tensor, m_mat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """f_samples [k, S, N, d], f [k, N, d], z [N, d] -> (penalty, mean sampled Q)."""
         q_samples = torch.einsum("ksnd,nd->ksn", f_samples, z)  # k x S x N
-        q_data = fb_losses.q_from_f(f, z)  # k x N
+        q_data = losses.q_from_f(f, z)  # k x N
         return logsumexp_penalty(q_samples, q_data), q_samples.detach().mean()

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from algorithms.fb import FBAgent, FBConfig, FBModel
-from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents import losses
 from zsrl_bench.agents.actor import deterministic_actor_step
 from zsrl_bench.agents.registry import _REGISTRY
 from zsrl_bench.data.batch import Batch
@@ -54,8 +54,8 @@ def close_rows(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 def test_diag_and_offdiag_mean():
     x = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
-    assert fb_losses.diag_mean(x).item() == pytest.approx(2.5)  # (1 + 4) / 2
-    assert fb_losses.offdiag_mean(x).item() == pytest.approx(2.5)  # (2 + 3) / 2
+    assert losses.diag_mean(x).item() == pytest.approx(2.5)  # (1 + 4) / 2
+    assert losses.offdiag_mean(x).item() == pytest.approx(2.5)  # (2 + 3) / 2
 
 
 def test_fb_loss_by_hand():
@@ -65,57 +65,57 @@ def test_fb_loss_by_hand():
     # head 0: off-diag (2 - .5)^2 = 2.25, (3 - .5)^2 = 6.25 -> mean 4.25, half 2.125; diag 2.5
     #   -> 2.125 - 2.5 = -0.375
     # head 1: off-diag (0 - .5)^2 = .25 twice -> half of mean .125; diag 0 -> 0.125
-    loss = fb_losses.fb_loss(m, target, gamma=0.5)
+    loss = losses.fb_loss(m, target, gamma=0.5)
     assert loss.item() == pytest.approx(-0.25)
 
 
 def test_orthonormality_loss_by_hand():
     # B = [[1, 0], [1, 1]]: C = [[1, 1], [1, 2]]; off-diag C^2 mean 1; diag mean 1.5 -> 1 - 3
-    assert fb_losses.orthonormality_loss(torch.tensor([[1.0, 0.0], [1.0, 1.0]])).item() == \
+    assert losses.orthonormality_loss(torch.tensor([[1.0, 0.0], [1.0, 1.0]])).item() == \
         pytest.approx(-2.0)
     # B rows (1,0), (0,1), (1,1): C = [[1,0,1],[0,1,1],[1,1,2]]; off-diag squares 0,1,0,1,1,1
     # -> mean 4/6; diag mean 4/3 -> 2/3 - 8/3 = -2
     b3 = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
-    assert fb_losses.orthonormality_loss(b3).item() == pytest.approx(-2.0)
+    assert losses.orthonormality_loss(b3).item() == pytest.approx(-2.0)
     # orthonormal rows scaled so that C = I: off-diag 0, diag 1 -> -2
-    assert fb_losses.orthonormality_loss(torch.eye(3)).item() == pytest.approx(-2.0)
+    assert losses.orthonormality_loss(torch.eye(3)).item() == pytest.approx(-2.0)
 
 
 def test_m_matrix_and_q_by_hand():
     f = torch.tensor([[[1.0, 0.0], [0.0, 2.0]]])  # k=1, N=2, d=2
     b = torch.tensor([[1.0, 1.0], [3.0, -1.0], [0.0, 1.0]])  # M=3
     expected = torch.tensor([[[1.0, 3.0, 0.0], [2.0, -2.0, 2.0]]])
-    assert torch.equal(fb_losses.m_matrix(f, b), expected)
+    assert torch.equal(losses.m_matrix(f, b), expected)
     z = torch.tensor([[2.0, 5.0], [1.0, 1.0]])
-    assert torch.equal(fb_losses.q_from_f(f, z), torch.tensor([[2.0, 2.0]]))
+    assert torch.equal(losses.q_from_f(f, z), torch.tensor([[2.0, 2.0]]))
 
 
 def test_implicit_reward_and_q_loss_by_hand():
     b = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
     # Cov = B^T B / 2 = diag(0.5, 2); Cov^-1 z = (2, 0.5) for z = (1, 1)
     # r_0 = (1, 0) . (2, 0.5) = 2;  r_1 = (0, 2) . (2, 0.5) = 1
-    r = fb_losses.implicit_reward(b, torch.ones(2, 2))
+    r = losses.implicit_reward(b, torch.ones(2, 2))
     assert torch.allclose(r, torch.tensor([2.0, 1.0]))
     q = torch.tensor([[1.0, 2.0], [3.0, 4.0]])
     # head 0: ((0)^2 + 1^2)/2 = .5; head 1: (2^2 + 3^2)/2 = 6.5; half the sum = 3.5
-    assert fb_losses.q_loss(q, torch.ones(2)).item() == pytest.approx(3.5)
+    assert losses.q_loss(q, torch.ones(2)).item() == pytest.approx(3.5)
 
 
 def test_sample_z_norm_mixing_and_determinism():
     obs = torch.randn(64, OBS_DIM)
     embed = torch.nn.Linear(OBS_DIM, 6)
-    z = fb_losses.sample_z(64, 6, torch.Generator().manual_seed(0))
+    z = losses.sample_z(64, 6, torch.Generator().manual_seed(0))
     assert torch.allclose(z.norm(dim=-1), torch.full((64,), math.sqrt(6)), atol=1e-5)
     # mix_ratio 1: every row is the normalised embedding of a distinct batch state
-    mixed = fb_losses.sample_z(64, 6, torch.Generator().manual_seed(0), mix_obs=obs, embed=embed,
-                               mix_ratio=1.0)
+    mixed = losses.sample_z(64, 6, torch.Generator().manual_seed(0), mix_obs=obs, embed=embed,
+                            mix_ratio=1.0)
     with torch.no_grad():
-        all_embedded = fb_losses.sqrt_d_normalize(embed(obs))
+        all_embedded = losses.sqrt_d_normalize(embed(obs))
     match = close_rows(mixed, all_embedded)  # 64 x 64
     assert torch.equal(match.sum(0), torch.ones(64, dtype=torch.long))
     assert not mixed.requires_grad
-    half = [fb_losses.sample_z(64, 6, torch.Generator().manual_seed(1), mix_obs=obs,
-                               embed=embed, mix_ratio=0.5) for _ in range(2)]
+    half = [losses.sample_z(64, 6, torch.Generator().manual_seed(1), mix_obs=obs,
+                            embed=embed, mix_ratio=0.5) for _ in range(2)]
     assert torch.equal(half[0], half[1])
     from_embed = close_rows(half[0], all_embedded).any(1).float().mean()
     assert 0.2 < from_embed.item() < 0.8

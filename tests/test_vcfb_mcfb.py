@@ -18,7 +18,7 @@ from tests.agent_checks import (
     make_batch,
     one_thread,  # noqa: F401 (fixture)
 )
-from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents import losses
 from zsrl_bench.agents.registry import _REGISTRY
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -118,7 +118,7 @@ def test_penalty_gradient_reaches_f_and_b_only():
         z = torch.randn(len(batch), agent.z_dim)
         f = agent.model.forward_net(batch.obs, batch.action, z)
         b = agent.model.backward_net(batch.next_obs)
-        m_mat = fb_losses.m_matrix(f, b)
+        m_mat = losses.m_matrix(f, b)
         penalty, _ = agent.penalty(batch, z, agent.sampled_forward(batch, z, f), f, b, m_mat)
         penalty.backward()
         assert all(p.grad is not None for p in agent.model.forward_net.parameters())

@@ -33,7 +33,7 @@ from torch.profiler import record_function
 from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBackwardNet
 from algorithms.breeze.diffusion import DiffusionPolicy
 from algorithms.breeze.hparams import breeze_hparams
-from zsrl_bench.agents import losses as fb_losses
+from zsrl_bench.agents import losses
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
@@ -209,7 +209,7 @@ def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
 def freg_target(backward: torch.Tensor, z: torch.Tensor, next_v: torch.Tensor,
                 gamma: float) -> torch.Tensor:
     """F-reg target B(s')^T Cov^-1 z + gamma V(s', z): B [N, d], z [N, d], V [N] -> [N]."""
-    return fb_losses.implicit_reward(backward, z) + gamma * next_v
+    return losses.implicit_reward(backward, z) + gamma * next_v
 
 
 def advantage_weights(q: torch.Tensor, v: torch.Tensor, alpha: float,
@@ -358,7 +358,7 @@ class BreezeModel(nn.Module):
 
     def q_value(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """min_k F_k(s, a, z)^T z on standardised inputs: [N, o], [N, a], [N, d] -> [N]."""
-        return fb_losses.q_from_f(self.forward_net(obs, action, z), z).min(0).values
+        return losses.q_from_f(self.forward_net(obs, action, z), z).min(0).values
 
     @torch.no_grad()
     def select_action(self, obs: torch.Tensor, z: torch.Tensor, k: int,
@@ -399,7 +399,7 @@ class BreezeModel(nn.Module):
         """min_k F_k(s, a, z)^T B(s+) on raw inputs: [n, o], [n, a], [m, o], z [n, d] -> [n, m]."""
         f = self.forward_net(self.normalize_obs(obs), self.normalize_action(action), z)
         b = self.backward_net(self.normalize_obs(future_obs))
-        return fb_losses.m_matrix(f, b).min(0).values
+        return losses.m_matrix(f, b).min(0).values
 
 
 @register("breeze", BreezeConfig, "BREEZE: behavior-regularized zero-shot RL (Zheng et al. 2025)")
@@ -527,9 +527,9 @@ class BreezeAgent(Agent):
     def _sample_z(self, obs: torch.Tensor) -> torch.Tensor:
         """Training z's [N, d]: Gaussian on the sphere, mixed with B of permuted batch states."""
         with self._no_dropout(self.model.backward_net):
-            return fb_losses.sample_z(obs.shape[0], self.z_dim, self.generator, mix_obs=obs,
-                                      embed=self.model.backward_net,
-                                      mix_ratio=self.cfg.z_mix_ratio)
+            return losses.sample_z(obs.shape[0], self.z_dim, self.generator, mix_obs=obs,
+                                   embed=self.model.backward_net,
+                                   mix_ratio=self.cfg.z_mix_ratio)
 
     @torch.no_grad()
     def _next_action(self, next_obs: torch.Tensor, next_action: torch.Tensor,
@@ -574,13 +574,13 @@ class BreezeAgent(Agent):
         with torch.no_grad():
             target_f = self.target_forward(next_obs, next_action, z)  # k x N x d
             target_b = self.target_backward(next_obs)  # N x d
-            target_m = fb_losses.m_matrix(target_f, target_b).min(0).values  # N x N
+            target_m = losses.m_matrix(target_f, target_b).min(0).values  # N x N
         b = m.backward_net(next_obs)  # N x d
-        m_mat = fb_losses.m_matrix(f, b)  # k x N x N
-        loss_fb = fb_losses.fb_loss(m_mat, target_m, cfg.gamma)
-        loss_ortho = fb_losses.orthonormality_loss(b)
+        m_mat = losses.m_matrix(f, b)  # k x N x N
+        loss_fb = losses.fb_loss(m_mat, target_m, cfg.gamma)
+        loss_ortho = losses.orthonormality_loss(b)
         target_q = freg_target(b.detach() if cfg.freg_detach_b else b, z, next_v, cfg.gamma)
-        loss_freg = fb_losses.q_loss(q, target_q)
+        loss_freg = losses.q_loss(q, target_q)
         total = loss_fb + cfg.ortho_coef * loss_ortho + cfg.omega_q * loss_freg
 
         self.fb_optimizer.zero_grad(set_to_none=True)
@@ -594,8 +594,8 @@ class BreezeAgent(Agent):
         m_det = m_mat.detach()
         return {
             "fb_loss": loss_fb, "ortho_loss": loss_ortho, "freg_loss": loss_freg,
-            "M_diag": fb_losses.diag_mean(m_det).mean(),
-            "M_offdiag": fb_losses.offdiag_mean(m_det).mean(),
+            "M_diag": losses.diag_mean(m_det).mean(),
+            "M_offdiag": losses.offdiag_mean(m_det).mean(),
             "target_M": target_m.mean(),
             "B_norm": b.detach().norm(dim=-1).mean(),
             "Q_mean": q.detach().min(0).values.mean(),
@@ -628,7 +628,7 @@ class BreezeAgent(Agent):
             next_action = self._next_action(next_obs, m.normalize_action(batch.next_action), z)
         with record_function("breeze/representation"):
             f = m.forward_net(obs, action, z)  # k x N x d
-            q = fb_losses.q_from_f(f, z)  # k x N
+            q = losses.q_from_f(f, z)  # k x N
         with record_function("breeze/value"):
             # the official code reads V(s', z) before V's step; freg_updated_v reads it after
             next_v = None if cfg.freg_updated_v else self._next_value(next_obs, z)

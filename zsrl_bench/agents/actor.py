@@ -30,3 +30,11 @@ def deterministic_actor_step(actor: ActorNet, critic: nn.Module,
     clamp_grads_(params, grad_clamp)
     optimizer.step()
     return {"actor_loss": loss}
+
+
+@torch.no_grad()
+def policy_q(critic: nn.Module, actor: ActorNet, obs: torch.Tensor,
+             z: torch.Tensor) -> torch.Tensor:
+    """min_k critic_k(s, mu(s, z), z)^T z at the actor's mean action: obs [n, o], z [n, d] ->
+    [n] (the Q diagnostic of the FB and SF families)."""
+    return q_from_f(critic(obs, actor(obs, z), z), z).min(0).values

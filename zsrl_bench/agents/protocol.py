@@ -65,6 +65,18 @@ class Agent:
     #: evaluator then calls :meth:`infer_z_from_goal_at` at every step of a goal task
     goal_z_per_step: ClassVar[bool] = False
 
+    def _init_common(self, cfg: Any, action_dim: int, device: str | torch.device, seed: int,
+                     build_model: Callable[[], nn.Module]) -> None:
+        """What every agent's constructor does first: keep ``cfg``, ``device``, ``z_dim``
+        (``cfg.z_dim``) and ``action_dim``; build the model from ``seed`` without touching the
+        global RNG and move it to the device; make ``self.generator``, seeded, on the device."""
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.z_dim = cfg.z_dim
+        self.action_dim = action_dim
+        self.model = build_seeded(seed, build_model).to(self.device)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """One gradient step on ``batch``.
 
