@@ -4,7 +4,7 @@ phi: S -> R^d is trained so that -||phi(s) - phi(g)|| is the goal-conditioned va
 (temporal distance), by expectile regression with two phi nets and their targets, goals being
 future states of the same episode (or random dataset states). The centred features
 phi~ = phi_1 - running mean are the cumulant of successor features psi(s, a, z), trained with a
-TD3 actor as in SF-LAP (shared machinery: ``zsrl_bench.sf_agent``). z for a task is
+TD3 actor as in SF-LAP (shared base: ``algorithms/successor_features.py``). z for a task is
 lstsq(phi~(s'), r), sqrt(d)-normalised.
 
 Goals need the episode structure: the trainer passes its ``OfflineDataset`` through

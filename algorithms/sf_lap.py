@@ -6,7 +6,7 @@ phi(s) (sqrt(d)-normalised) is trained with the graph-Laplacian objective
             + mean_{i != j} (phi_i^T phi_j)^2 - 2 mean_i phi_i^T phi_i,
 
 psi(s, a, z) with the min-head SF target phi(s') + gamma psibar_k*(s', a', z) and the Q-only loss,
-and a TD3 actor; the shared SF machinery is ``zsrl_bench.sf_agent``. z for a task is
+and a TD3 actor; the shared SF base is ``algorithms/successor_features.py``. z for a task is
 lstsq(phi(s'), r), sqrt(d)-normalised. Formulas and deviations: ``docs/methods/sf_lap.md``.
 """
 

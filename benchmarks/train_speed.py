@@ -8,7 +8,7 @@ applied as the trainer does, then ``batch_size``) and updated on synthetic rando
 already sit on the device, so the number is the update's own cost. Peak memory is
 ``torch.cuda.max_memory_allocated`` on CUDA and the process's peak RSS on CPU (``getrusage``;
 without ``algorithm=`` every method runs in its own process so the peaks do not mix).
-``eval=true`` also times :func:`zsrl_bench.evaluate.evaluate` on the 4 walker tasks x
+``eval=true`` also times :func:`zsrl_bench.training.evaluate.evaluate` on the 4 walker tasks x
 ``eval_episodes`` episodes with random z's, batched (one network call per env step for all
 episodes) and one env at a time.
 """

@@ -37,7 +37,7 @@ ReturnsSpec = np.ndarray | Callable[[int, int, str], Sequence[float]] | None
 
 
 def subsample_of(regime: str) -> int | None:
-    """``full`` -> None, ``100k`` -> 100000 (the inverse of zsrl_bench.train.regime)."""
+    """``full`` -> None, ``100k`` -> 100000 (the inverse of zsrl_bench.records.runs.regime_name)."""
     return None if regime == "full" else int(regime.rstrip("k")) * 1000
 
 
