@@ -11,6 +11,7 @@ Shape letters: N = batch, k = F heads, S = action samples per state, d = z dim.
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass
 from typing import Any
 
@@ -103,6 +104,7 @@ class ConservativeFBAgent(FBAgent):
         dataset = f.unsqueeze(1).expand(-1, p, -1, -1)  # k x p x N x d
         return torch.cat([sampled, dataset], dim=1)  # k x S x N x d
 
+    @abc.abstractmethod
     def penalty(self, batch: Batch, z: torch.Tensor, f_samples: torch.Tensor, f: torch.Tensor,
                 b: torch.Tensor, m_mat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The conservative penalty (scalar, with gradient) and the mean sampled value (metric).
@@ -110,7 +112,6 @@ class ConservativeFBAgent(FBAgent):
         f_samples [k, S, N, d]; f [k, N, d]; b = B(s') [N, d]; m_mat [k, N, N]. VCFB and MCFB
         define it; this base registers no method.
         """
-        raise NotImplementedError(f"{type(self).__name__} must define penalty()")
 
     def _alpha(self) -> torch.Tensor:
         return self.log_alpha.exp().clamp(0.0, self.cfg.alpha_max)

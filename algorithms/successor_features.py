@@ -18,6 +18,7 @@ Formulas: ``docs/methods/sf_lap.md`` and ``docs/methods/hilp.md``.
 
 from __future__ import annotations
 
+import abc
 import copy
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -205,9 +206,9 @@ class SFAgentBase(Agent):
         """The features psi accumulates, per transition: [N, o], [N, o] -> [N, d]: phi(s')."""
         return self.model.features(next_obs)
 
+    @abc.abstractmethod
     def feature_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The feature net's loss (scalar, with gradient) and its metrics."""
-        raise NotImplementedError
 
     def after_feature_step(self) -> None:
         """Called after the feature optimizer step (targets, running statistics)."""

@@ -13,6 +13,7 @@ import torch
 
 from zsrl_bench import cli
 from zsrl_bench.agents.protocol import Agent
+from zsrl_bench.data.batch import Batch
 from zsrl_bench.data.collect import collect
 from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.data.kitchen_files import load_d4rl, load_minari
@@ -265,6 +266,9 @@ class GoalStub(Agent):
 
     def act(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         return torch.zeros(obs.shape[0], 9)
+
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        return {}
 
 
 def test_kitchen_per_step_goal_z_for_agents_that_declare_it() -> None:

@@ -11,6 +11,7 @@ same training loop, evaluation, run records and analysis.
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
@@ -50,7 +51,7 @@ def build_seeded(seed: int, build: Callable[[], M]) -> M:
         return build()
 
 
-class Agent:
+class Agent(abc.ABC):
     """Base class of a training agent. Subclasses set ``self.model``, ``self.z_dim`` and
     optimizers.
 
@@ -77,19 +78,19 @@ class Agent:
         self.model = build_seeded(seed, build_model).to(self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
 
+    @abc.abstractmethod
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """One gradient step on ``batch``.
 
         Returns scalar metrics as detached 0-dim tensors (not floats) so that no host-device sync
         happens inside the update; the trainer converts them with ``float()`` only at log steps.
         """
-        raise NotImplementedError
 
-    def set_dataset_stats(self, obs_mean: torch.Tensor, obs_std: torch.Tensor,
+    def set_dataset_stats(self, obs_mean: torch.Tensor, obs_std: torch.Tensor,  # noqa: B027
                           action_mean: torch.Tensor, action_std: torch.Tensor) -> None:
         """Dataset statistics before training ([o], [o], [a], [a]); the default ignores them."""
 
-    def attach_dataset(self, dataset: Any) -> None:
+    def attach_dataset(self, dataset: Any) -> None:  # noqa: B027 (optional hook)
         """Receives the training ``OfflineDataset`` before training, for methods that sample from
         it beyond the batch (e.g. HILP's future-state goals via ``dataset.episode_end``);
         the default ignores it."""
