@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from zsrl_bench import cli
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.collect import collect
 from zsrl_bench.launch.grid import cells, load_grid
 from zsrl_bench.launch.runner import EXIT_LOCKED, cell_state, launch_local, launch_slurm
@@ -62,6 +63,25 @@ def test_dry_run_prints_one_command_per_cell(grid: str, count: int,
     assert len(set(lines)) == count
     if grid == "paper_100k":
         assert all("subsample=100000" in line for line in lines)
+
+
+@pytest.mark.parametrize("key,value", [("subsample", "100000"), ("source", "exorl"),
+                                       ("seed", "3")])
+def test_train_may_not_set_what_the_grid_owns(key: str, value: str, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture) -> None:
+    path = tmp_path / "owned.yaml"
+    path.write_text(GRID.replace("  steps: 10", f"  steps: 10\n  {key}: {value}"))
+    assert cli.main(["grid", f"grid={path}", "dry_run=true"]) == 2
+    err = capsys.readouterr().err
+    assert f"train option(s) ['{key}'] are the grid's own fields" in err and "\n" == err[-1:]
+
+
+def test_shipped_grids_load_from_any_working_directory(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # outside the checkout: the grid files ship in the package
+    assert load_grid("demo").name == "demo"
+    with pytest.raises(UserError, match="unknown grid 'nope'.*known: .*demo"):
+        load_grid("nope")
 
 
 def test_cell_command_reproduces_config(grid_file: Path, tmp_path: Path, data_root: Path) -> None:
