@@ -161,3 +161,38 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path, monkeypatch):
     assert list(buffer.iterdir()) == [path]  # no temp file left behind either
     assert path.read_bytes() == old_bytes
     np.testing.assert_array_equal(read_episode(path)["physics"], old["physics"])
+
+
+TRAIN = ("train", "algorithm=fb", "domain=walker", "dataset=random", "source=local",
+         "preset=tiny", "steps=4", "eval_every=4", "eval_episodes=1", "tasks=[stand]",
+         "reward_set_size=100", "progress=false")
+
+
+@pytest.mark.parametrize("option", ["steps=-1", "steps=0", "eval_every=0", "eval_episodes=0",
+                                    "log_every=0", "reward_set_size=0", "checkpoint_every=0",
+                                    "subsample=0"])
+def test_counts_must_be_positive(capsys, tmp_path, option):
+    key, value = option.split("=")
+    line = run_cli(capsys, *TRAIN, option, f"run_dir={tmp_path / 'run'}",
+                   f"data_root={tmp_path}")
+    assert line == f"zsrl train: error: {key}={value}: must be an integer >= 1"
+    assert not (tmp_path / "run" / "meta.json").exists()  # nothing was marked finished
+
+
+@pytest.mark.parametrize("option,expected", [
+    ("agent.batch_size=100000", "batch_size=100000 (agent.batch_size=) must be between 1 and "
+                                "the dataset's"),
+    ("reward_set_size=100000", "reward_set_size=100000 exceeds the dataset's"),
+])
+def test_batch_and_reward_set_must_fit_the_dataset(capsys, tmp_path, collected_root, option,
+                                                   expected):
+    args = [a for a in TRAIN if not a.startswith("reward_set_size")]
+    line = run_cli(capsys, *args, option, f"run_dir={tmp_path / 'run'}",
+                   f"data_root={collected_root}")
+    assert expected in line and "transitions" in line
+
+
+def test_collect_episodes_must_be_positive(capsys, tmp_path):
+    line = run_cli(capsys, "collect", "domain=walker", "episodes=-1", f"data_root={tmp_path}")
+    assert line == "zsrl collect: error: episodes=-1: must be an integer >= 1"
+    assert not (tmp_path / "local").exists()

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from zsrl_bench.core.atomic import write_json
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, dataset_dir
 from zsrl_bench.data.collect import EpisodeReport, collect
 from zsrl_bench.data.dataset import load_raw
@@ -31,6 +32,10 @@ class CollectConfig:
 
 
 def run_collect(cfg: CollectConfig) -> None:
+    for key in ("episodes", "checkpoint_every", "threads"):
+        value = getattr(cfg, key)
+        if value is not None and value < 1:
+            raise UserError(f"{key}={value}: must be an integer >= 1")
     get_domain(cfg.domain)
     root = data_root(cfg.data_root)
     began = time.perf_counter()

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from zsrl_bench.agents import registry
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 from zsrl_bench.core.atomic import atomic_open, write_json
-from zsrl_bench.core.config import build, to_dict
+from zsrl_bench.core.config import ConfigError, build, to_dict
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, results_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
@@ -69,6 +69,30 @@ class TrainConfig:
     progress: bool = True  # show a progress bar on stderr
 
 
+# options that count something: each must be >= 1 (None allowed where the field is optional)
+COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size",
+          "checkpoint_every", "subsample", "max_episodes")
+
+
+def check_train_config(cfg: TrainConfig) -> None:
+    """One line naming the option, its value and the allowed range for an out-of-range count."""
+    for key in COUNTS:
+        value = getattr(cfg, key)
+        if value is not None and value < 1:
+            raise ConfigError(f"{key}={value}: must be an integer >= 1")
+
+
+def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set: bool) -> None:
+    """The batch and the reward-inference set must fit in the dataset's transitions."""
+    if not 1 <= batch_size <= transitions:
+        raise ConfigError(f"batch_size={batch_size} (agent.batch_size=) must be between 1 and the "
+                          f"dataset's {transitions} transitions")
+    if reward_set and cfg.reward_set_size > transitions:
+        raise ConfigError(f"reward_set_size={cfg.reward_set_size} exceeds the dataset's "
+                          f"{transitions} transitions; pass reward_set_size={transitions} or "
+                          f"fewer, or use a larger dataset")
+
+
 class RunFailed(RuntimeError):
     """Training failed; the run record says so (status failed, step, error)."""
 
@@ -111,6 +135,7 @@ class Trainer:
     """Holds a run's dataset, agent, RNG and record; ``run()`` trains to ``steps``."""
 
     def __init__(self, cfg: TrainConfig):
+        check_train_config(cfg)
         self.cfg = cfg
         self.device = torch.device(cfg.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
@@ -139,6 +164,8 @@ class Trainer:
         raw = load_dataset_raw(cfg.source, cfg.domain, cfg.dataset, data_root(cfg.data_root),
                                self.domain.spec, cfg.max_episodes)
         self.dataset = OfflineDataset(raw, self.device, cfg.subsample)
+        check_sizes(cfg, self.algo_cfg.batch_size, len(self.dataset),
+                    not self.domain.spec.goal_conditioned)
         torch.manual_seed(cfg.seed)
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
                                                 self.dataset.action_dim, self.device, cfg.seed)
