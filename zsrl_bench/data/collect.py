@@ -42,7 +42,7 @@ from zsrl_bench.data.exorl import (
 )
 from zsrl_bench.data.policies import CollectionPolicy, make_policy
 from zsrl_bench.envs import DomainEnv, get_domain
-from zsrl_bench.records.runs import git_commit, now, package_versions
+from zsrl_bench.records.runs import now, package_versions, source_state
 
 CHECKPOINT_FORMAT = 1
 # Hyperparameters that may change between sessions of one collection without changing the data.
@@ -202,7 +202,7 @@ def collect(domain: str, policy_name: str, episodes: int, root: Path, seed: int 
     meta.update(domain=domain, dataset=dataset_path.name, policy=policy_name, preset=preset,
                 overrides=dict(overrides or {}), seed=seed,
                 hyperparameters=policy.hyperparameters(), extra_keys=policy.extra_keys(),
-                package_versions=package_versions(), git_commit=git_commit(),
+                package_versions=package_versions(), **source_state(),
                 checkpoint="collector/agent.pt" if policy.stateful else None,
                 sessions=int(meta.get("sessions", 0)) + 1, requested_episodes=episodes)
     meta.setdefault("created", now())

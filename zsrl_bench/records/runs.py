@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import datetime
+import hashlib
 import importlib.metadata
 import json
 import platform
@@ -34,17 +35,38 @@ def now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
-def git_commit() -> str:
-    """The repo's HEAD commit (with '-dirty' if the tree has changes), or 'unknown'."""
-    repo = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _git(repo: Path, *args: str) -> bytes:
+    return subprocess.run(["git", *args], cwd=repo, capture_output=True, check=True,
+                          timeout=30).stdout
+
+
+def source_state(repo: Path = REPO) -> dict[str, str | None]:
+    """Which code a run ran: {"git_commit": HEAD, with ``-dirty`` when tracked files changed or
+    untracked, not-ignored files exist (a new ``algorithms/*.py``), "git_diff_sha256": sha256 of
+    ``git diff HEAD`` plus every such untracked file (name and bytes), None when clean}.
+
+    Outside a git checkout both are "unknown".
+    """
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
-                             text=True, check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-        return f"{sha}-dirty" if dirty else sha
+        sha = _git(repo, "rev-parse", "HEAD").decode().strip()
+        diff = _git(repo, "diff", "HEAD", "--binary")
+        untracked = sorted(_git(repo, "ls-files", "--others", "--exclude-standard", "-z")
+                           .decode().split("\0"))
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return {"git_commit": "unknown", "git_diff_sha256": "unknown"}
+    untracked = [name for name in untracked if name]
+    if not diff and not untracked:
+        return {"git_commit": sha, "git_diff_sha256": None}
+    digest = hashlib.sha256(diff)
+    for name in untracked:
+        digest.update(name.encode() + b"\0")
+        path = repo / name
+        if path.is_file():
+            digest.update(path.read_bytes())
+    return {"git_commit": f"{sha}-dirty", "git_diff_sha256": digest.hexdigest()}
 
 
 def package_versions() -> dict[str, str]:

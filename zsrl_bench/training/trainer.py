@@ -34,10 +34,10 @@ from zsrl_bench.records.lock import RunLock
 from zsrl_bench.records.runs import (
     EVAL_COLUMNS,
     RunRecord,
-    git_commit,
     now,
     package_versions,
     regime_name,
+    source_state,
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate
@@ -235,7 +235,7 @@ class Trainer:
         record.write_config(self.yaml)
         record.update_meta(status="running", step=start, algorithm=cfg.algorithm,
                            domain=cfg.domain, dataset=cfg.dataset, source=cfg.source,
-                           regime=regime(cfg), seed=cfg.seed, git_commit=git_commit(),
+                           regime=regime(cfg), seed=cfg.seed, **source_state(),
                            packages=package_versions(), device=str(self.device),
                            dataset_id=dataset_fingerprint(self.dataset.raw),
                            dataset_path=str(self.dataset_path),
