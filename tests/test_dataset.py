@@ -93,6 +93,19 @@ def test_rewriting_an_episode_file_shows_new_content(walker_copy):
     np.testing.assert_array_equal(cached.observations[1001:], episode["observation"])
 
 
+@pytest.mark.parametrize("key,value", [("observation", np.nan), ("action", np.inf),
+                                       ("physics", -np.inf)])
+def test_non_finite_values_fail_when_the_cache_is_built_naming_the_file(walker_copy, key, value):
+    path = episode_files(walker_copy)[1]
+    episode = read_episode(path)
+    episode[key][7, 0] = value
+    write_episode(path, episode)
+    with pytest.raises(DatasetError, match=rf"{path.name}: {key} row 7 is not finite"):
+        load_raw(walker_copy, WALKER)
+    assert not (walker_copy / ".cache").exists() or not any(
+        (d / "manifest.json").is_file() for d in cache_dirs(walker_copy))
+
+
 def test_cache_without_manifest_is_rebuilt(walker_copy):
     expected = load_raw(walker_copy, WALKER, use_cache=False)
     load_raw(walker_copy, WALKER)

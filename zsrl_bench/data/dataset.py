@@ -22,7 +22,7 @@ from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.envs import DomainSpec
 
 SUBSAMPLE_SEED = 42  # the paper's 100k subsample uses a fixed seed, independent of the run seed
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2  # 2: episodes are checked finite when the cache is built
 _ARRAYS = ("observations", "actions", "physics", "episode_starts")
 
 
@@ -74,12 +74,23 @@ def _check_widths(where: Path, obs: np.ndarray, action: np.ndarray, spec: Domain
                            f"domain {spec.name} ({spec.action_dim})")
 
 
+def _check_finite(where: Path, episode: dict[str, np.ndarray]) -> None:
+    """NaN or inf anywhere in a stored array fails here, naming the file, key and row."""
+    for key in ("observation", "action", "physics"):
+        bad = ~np.isfinite(episode[key])
+        if bad.any():
+            row = int(np.argwhere(bad)[0][0])
+            raise DatasetError(f"{where}: {key} row {row} is not finite (NaN or inf); remove or "
+                               f"re-collect this episode")
+
+
 def _build_rows(files: list[Path], spec: DomainSpec) -> dict[str, np.ndarray]:
     observations, actions, physics, lengths = [], [], [], []
     for path in files:
         episode = read_episode(path)
         obs = episode["observation"]
         _check_widths(path, obs, episode["action"], spec)
+        _check_finite(path, episode)
         if len(obs) < 3:
             raise DatasetError(f"{path}: only {len(obs)} rows; an episode needs at least 3")
         observations.append(obs.astype(np.float32, copy=False))
