@@ -196,3 +196,16 @@ def test_collect_episodes_must_be_positive(capsys, tmp_path):
     line = run_cli(capsys, "collect", "domain=walker", "episodes=-1", f"data_root={tmp_path}")
     assert line == "zsrl collect: error: episodes=-1: must be an integer >= 1"
     assert not (tmp_path / "local").exists()
+
+
+def test_help_and_option_errors_do_not_import_torch():
+    """`zsrl --help` and a bad count answer without the heavy imports (torch, dm_control)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from zsrl_bench.cli import main; main(['--help']); "
+            "main(['train', 'steps=-1']); main(['status', 'grid=nope']); "
+            "print('torch' in sys.modules, 'dm_control' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False False"
+    assert "steps=-1: must be an integer >= 1" in out.stderr

@@ -17,10 +17,10 @@ from zsrl_bench.cli.grid_commands import (
     run_status,
 )
 from zsrl_bench.core.config import parse
-from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.launch.runner import EXIT_LOCKED
 from zsrl_bench.records.lock import RunLocked
-from zsrl_bench.training.trainer import EvalConfig, RunFailed, TrainConfig, run_eval, run_train
+from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_config
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,19 @@ def _list_algorithms(_: Any) -> None:
     for name in registry.names():
         spec = registry.get(name)
         print(f"{name:<10s} {spec.description}")
+
+
+def run_train(cfg: TrainConfig) -> None:
+    check_train_config(cfg)  # a bad count fails before the heavy imports
+    from zsrl_bench.training.trainer import run_train as train  # torch: only when training
+
+    train(cfg)
+
+
+def run_eval(cfg: EvalConfig) -> None:
+    from zsrl_bench.training.trainer import run_eval as evaluate
+
+    evaluate(cfg)
 
 
 COMMANDS: dict[str, Command] = {

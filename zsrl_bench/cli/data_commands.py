@@ -11,10 +11,9 @@ from typing import Any
 from zsrl_bench.core.atomic import write_json
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, dataset_dir
-from zsrl_bench.data.collect import EpisodeReport, collect
-from zsrl_bench.data.dataset import load_raw
-from zsrl_bench.data.relabel import relabel
-from zsrl_bench.envs import check_tasks, get_domain
+
+# The data modules import dm_control (and collection torch): each command imports what it needs
+# when it runs, so that `zsrl --help` and one-line errors stay fast.
 
 
 @dataclass
@@ -36,6 +35,10 @@ def run_collect(cfg: CollectConfig) -> None:
         value = getattr(cfg, key)
         if value is not None and value < 1:
             raise UserError(f"{key}={value}: must be an integer >= 1")
+    from zsrl_bench.data.collect import EpisodeReport, collect
+    from zsrl_bench.data.dataset import load_raw
+    from zsrl_bench.envs import get_domain
+
     get_domain(cfg.domain)
     root = data_root(cfg.data_root)
     began = time.perf_counter()
@@ -79,6 +82,9 @@ class RelabelConfig:
 
 
 def run_relabel(cfg: RelabelConfig) -> None:
+    from zsrl_bench.data.relabel import relabel
+    from zsrl_bench.envs import check_tasks, get_domain
+
     tasks = check_tasks(cfg.domain, cfg.tasks or get_domain(cfg.domain).spec.tasks)
     path = dataset_dir(data_root(cfg.data_root), cfg.source, cfg.domain, cfg.dataset)
     began = time.perf_counter()
@@ -104,6 +110,7 @@ class DatasetSummaryConfig:
 
 def run_dataset_summary(cfg: DatasetSummaryConfig) -> None:
     from zsrl_bench.data.summary import format_summary, plot_summary, summarize
+    from zsrl_bench.envs import get_domain
 
     spec = get_domain(cfg.domain).spec
     root = data_root(cfg.data_root)

@@ -9,7 +9,6 @@ from typing import Any
 
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, results_root
-from zsrl_bench.data.collect import collect
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
 from zsrl_bench.launch.runner import cell_state, launch_local, launch_slurm
 
@@ -57,6 +56,8 @@ def run_grid(cfg: GridConfig) -> None:
              f"registered yet: {', '.join(missing)}")
     runnable = [c for c in all_cells if c.method not in missing]
     if spec.source == "local" and spec.collect.episodes > 0:
+        from zsrl_bench.data.collect import collect  # dm_control and torch: only when collecting
+
         root = data_root(cfg.data_root)
         for domain in spec.domains:
             for dataset in spec.datasets:

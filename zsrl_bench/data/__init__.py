@@ -1,1 +1,3 @@
 """The data layer: ExORL-format episodes, loading, collection and relabeling."""
+
+REWARD_SET_SIZE = 10_000  # labelled samples per task for z inference (the paper's protocol)

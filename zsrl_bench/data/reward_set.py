@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.data.dataset import OfflineDataset
 from zsrl_bench.data.relabel import PhysicsRewarder, load_rewards
 
 REWARD_SET_SEED = 0
-REWARD_SET_SIZE = 10_000
 
 
 def reward_set_rows(dataset: OfflineDataset, size: int = REWARD_SET_SIZE,

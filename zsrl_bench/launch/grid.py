@@ -14,10 +14,9 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from zsrl_bench.agents import registry
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.training.trainer import TrainConfig, default_run_dir, regime
+from zsrl_bench.training.config import TrainConfig, default_run_dir, regime
 
 GRID_DIR = Path(__file__).resolve().parent / "grids"  # the grid files shipped in the package
 # TrainConfig fields that a grid sets from its own fields, so ``train:`` may not set them
@@ -169,5 +168,7 @@ def fields_of(cls: type) -> list[str]:
 
 def unregistered(spec: GridSpec) -> list[str]:
     """Methods of the grid that no plug-in registers (their cells are skipped)."""
+    from zsrl_bench.agents import registry  # the plug-ins import torch: only when asked
+
     known = set(registry.names())
     return [m for m in spec.methods if m not in known]

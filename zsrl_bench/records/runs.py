@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from zsrl_bench.core.atomic import atomic_open, write_json, write_text
+from zsrl_bench.core.errors import UserError
 
 PACKAGES = ("torch", "numpy", "mujoco", "dm-control", "gymnasium-robotics", "gymnasium", "minari",
             "h5py", "hydra-core", "omegaconf", "submitit", "pandas", "rliable", "matplotlib",
@@ -94,7 +95,18 @@ class RunRecord:
     diagnostics_dir = property(lambda self: self.path / "diagnostics")
 
     def read_meta(self) -> dict[str, Any]:
-        return json.loads(self.meta_path.read_text()) if self.meta_path.is_file() else {}
+        """meta.json's content ({} when absent); a corrupt file is one clear error."""
+        if not self.meta_path.is_file():
+            return {}
+        try:
+            meta = json.loads(self.meta_path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise UserError(f"{self.meta_path}: not valid JSON ({err}); restore it or delete the "
+                            f"run directory to train the run again") from None
+        if not isinstance(meta, dict):
+            raise UserError(f"{self.meta_path}: expected a JSON object; restore it or delete the "
+                            f"run directory to train the run again")
+        return meta
 
     def update_meta(self, **fields: Any) -> dict[str, Any]:
         meta = self.read_meta()

@@ -12,8 +12,6 @@ import math
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -24,10 +22,10 @@ from zsrl_bench.agents import registry
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 from zsrl_bench.core.atomic import atomic_open, write_json
 from zsrl_bench.core.config import ConfigError, build, to_dict
-from zsrl_bench.core.errors import UserError
-from zsrl_bench.core.paths import data_root, results_root
+from zsrl_bench.core.errors import RunFailed, UserError
+from zsrl_bench.core.paths import data_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
-from zsrl_bench.data.reward_set import REWARD_SET_SIZE, reward_sets
+from zsrl_bench.data.reward_set import reward_sets
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.envs import check_tasks, get_domain
 from zsrl_bench.records.lock import RunLock
@@ -36,50 +34,17 @@ from zsrl_bench.records.runs import (
     RunRecord,
     now,
     package_versions,
-    regime_name,
     source_state,
+)
+from zsrl_bench.training.config import (
+    EvalConfig,
+    TrainConfig,
+    check_train_config,
+    default_run_dir,
+    regime,
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate
-
-
-@dataclass
-class TrainConfig:
-    algorithm: str = "fb"  # a registered algorithm (`zsrl algorithms`)
-    domain: str = "walker"  # walker | quadruped | jaco | kitchen
-    dataset: str = "rnd"  # dataset name: rnd, aps, proto, diayn, random, ...
-    # exorl (official files) | local (`zsrl collect`) | minari, d4rl (Kitchen HDF5 files)
-    source: str = "exorl"
-    seed: int = 0  # run seed: network init, batch sampling, evaluation episodes
-    steps: int = 1_000_000  # gradient updates
-    eval_every: int = 10_000  # updates between evaluations (and at the last step)
-    eval_episodes: int = 10  # episodes per task per evaluation
-    checkpoint_every: int | None = None  # updates between checkpoints; None: at every evaluation
-    log_every: int = 1000  # updates between train.csv rows (and the NaN check)
-    subsample: int | None = None  # e.g. 100000: the paper's uniform transition subsample
-    max_episodes: int | None = None  # keep only the first N sorted episodes
-    tasks: list[str] = field(default_factory=list)  # evaluation tasks; default: the domain's four
-    reward_set_size: int = REWARD_SET_SIZE  # labelled samples for z inference per task
-    preset: str | None = None  # named algorithm preset, e.g. demo (smaller nets); None: paper's
-    agent: dict[str, Any] = field(default_factory=dict)  # algorithm overrides: agent.lr=3e-4
-    device: str = "cpu"  # cpu | cuda | cuda:N
-    run_dir: str | None = None  # default: <results_root>/runs/<domain>/<dataset>/<regime>/...
-    data_root: str | None = None  # default: $ZSRL_DATA or <repo>/datasets
-    results_root: str | None = None  # default: $ZSRL_RESULTS or <repo>/results
-    progress: bool = True  # show a progress bar on stderr
-
-
-# options that count something: each must be >= 1 (None allowed where the field is optional)
-COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size",
-          "checkpoint_every", "subsample", "max_episodes")
-
-
-def check_train_config(cfg: TrainConfig) -> None:
-    """One line naming the option, its value and the allowed range for an out-of-range count."""
-    for key in COUNTS:
-        value = getattr(cfg, key)
-        if value is not None and value < 1:
-            raise ConfigError(f"{key}={value}: must be an integer >= 1")
 
 
 def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set: bool) -> None:
@@ -91,20 +56,6 @@ def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set:
         raise ConfigError(f"reward_set_size={cfg.reward_set_size} exceeds the dataset's "
                           f"{transitions} transitions; pass reward_set_size={transitions} or "
                           f"fewer, or use a larger dataset")
-
-
-class RunFailed(RuntimeError):
-    """Training failed; the run record says so (status failed, step, error)."""
-
-
-def regime(cfg: TrainConfig) -> str:
-    """``full`` or the subsample size in thousands (``100k``)."""
-    return regime_name(cfg.subsample)
-
-
-def default_run_dir(cfg: TrainConfig) -> Path:
-    return (results_root(cfg.results_root) / "runs" / cfg.domain / f"{cfg.source}-{cfg.dataset}"
-            / regime(cfg) / cfg.algorithm / f"seed_{cfg.seed}")
 
 
 def algorithm_config(cfg: TrainConfig) -> MethodConfig:
@@ -351,15 +302,6 @@ def run_train(cfg: TrainConfig) -> None:
     summary = summarize(trainer.record)
     print_table(summary, f"{cfg.algorithm} on {cfg.domain}/{cfg.dataset} ({regime(cfg)}), "
                          f"seed {cfg.seed}, {meta.get('step')} updates -> {trainer.record.path}")
-
-
-@dataclass
-class EvalConfig:
-    run_dir: str = ""  # a run directory with checkpoints/latest.pt
-    eval_episodes: int | None = None  # default: the run's setting
-    tasks: list[str] = field(default_factory=list)  # default: the run's tasks
-    device: str | None = None  # default: the run's device
-    data_root: str | None = None  # default: the run's
 
 
 def run_eval(cfg: EvalConfig) -> None:
