@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import struct
 import zipfile
@@ -209,3 +210,77 @@ def test_help_and_option_errors_do_not_import_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "False False"
     assert "steps=-1: must be an integer >= 1" in out.stderr
+
+
+def test_type_errors_name_the_key(capsys, tmp_path):
+    line = run_cli(capsys, "train", "seed=abc", f"data_root={tmp_path}")
+    assert line == "zsrl train: error: seed: Value 'abc' of type 'str' could not be converted " \
+                   "to Integer"
+    line = run_cli(capsys, "train", "agent.lr_f=abc", f"data_root={tmp_path}")
+    assert "agent override for fb: lr_f: Value 'abc'" in line
+    line = run_cli(capsys, "train", "agent.lr=abc", f"data_root={tmp_path}")
+    assert "unknown option 'lr'; known: batch_size, z_dim" in line
+
+
+def test_duplicate_yaml_key_in_a_grid_names_file_and_lines(capsys, tmp_path):
+    path = tmp_path / "dup.yaml"
+    path.write_text("name: x\nmethods: [fb]\nmethods: [fb]\n")
+    line = run_cli(capsys, "grid", f"grid={path}", "dry_run=true")
+    assert line.startswith(f"zsrl grid: error: {path}: while constructing a mapping")
+    assert "found duplicate key methods" in line and "line 3" in line
+
+
+def test_corrupt_meta_json_under_status_is_one_line(capsys, tmp_path):
+    grid = tmp_path / "g.yaml"
+    grid.write_text("name: g\nmethods: [fb]\ndomains: [walker]\ndatasets: [random]\n"
+                    "seeds: [0]\nsource: local\ntrain: {steps: 4}\n")
+    assert main(["grid", f"grid={grid}", "dry_run=true", f"results_root={tmp_path}"]) == 0
+    capsys.readouterr()
+    run_dir = tmp_path / "runs" / "walker" / "local-random" / "full" / "fb" / "seed_0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "meta.json").write_text('{"status": "fini')
+    line = run_cli(capsys, "status", f"grid={grid}", f"results_root={tmp_path}")
+    assert line.startswith(f"zsrl status: error: {run_dir / 'meta.json'}: not valid JSON")
+    assert "delete the run directory" in line
+
+
+def test_full_disk_while_collecting_is_one_line_and_leaves_no_partial_file(capsys, tmp_path,
+                                                                           monkeypatch):
+    import errno
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "episode.npz"))
+
+    monkeypatch.setattr(exorl.np, "savez_compressed", full)
+    capsys.readouterr()
+    assert main(["collect", "domain=walker", "episodes=1", f"data_root={tmp_path}"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("zsrl collect: error: No space left on device")
+    assert not list((tmp_path / "local" / "walker" / "random" / "buffer").glob("*.npz"))
+
+
+def test_ctrl_c_stops_training_cleanly_and_the_run_resumes(tmp_path, collected_root):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    args = [sys.executable, "-m", "zsrl_bench.cli", "train", "algorithm=fb", "domain=walker",
+            "dataset=random", "source=local", "preset=tiny", "steps=200000", "eval_every=100000",
+            "checkpoint_every=50", "log_every=50", "eval_episodes=1", "tasks=[stand]",
+            "reward_set_size=100", "progress=false", f"run_dir={run}",
+            f"data_root={collected_root}"]
+    proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (run / "checkpoints" / "latest.pt").is_file() and time.time() < deadline:
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    lines = [line for line in err.strip().splitlines() if not line.startswith("preset=")]
+    assert lines == ["zsrl train: interrupted; rerun the same command to resume (a run "
+                     "continues from its last checkpoint)"]
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["status"] == "running" and meta["step"] >= 50  # resumable, not failed

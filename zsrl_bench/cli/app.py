@@ -114,6 +114,15 @@ def main(argv: list[str] | None = None) -> int:
     except RunFailed as err:
         print(f"zsrl {name}: {err}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"zsrl {name}: interrupted; rerun the same command to resume (a run continues from "
+              f"its last checkpoint)", file=sys.stderr)
+        return 130
+    except OSError as err:  # e.g. a full disk while collecting: say which file, not a traceback
+        where = f" ({err.filename})" if err.filename else ""
+        print(f"zsrl {name}: error: {err.strerror or err}{where}; free space or fix the path and "
+              f"rerun the same command", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -51,7 +51,9 @@ def build(cls: type[T], *layers: Mapping[str, Any] | DictConfig, overrides: Sequ
         key = getattr(err, "full_key", None) or str(err).splitlines()[0]
         message = f"unknown option {key!r}; known: {known}"
     except OmegaConfBaseException as err:
-        message = str(err).splitlines()[0]
+        key = getattr(err, "full_key", None)
+        first = str(err).splitlines()[0]
+        message = f"{key}: {first}" if key and key not in first else first
     raise ConfigError(f"{context}: {message}" if context else message) from None
 
 

@@ -125,8 +125,8 @@ def load_grid(name: str, overrides: list[str] | None = None) -> GridSpec:
     path = grid_path(name)
     try:
         contents = OmegaConf.load(path)
-    except Exception as err:  # a YAML syntax error: name the file
-        raise ConfigError(f"{path}: {str(err).splitlines()[0]}") from None
+    except Exception as err:  # a YAML syntax error (e.g. a duplicate key): name file and line
+        raise ConfigError(f"{path}: {' '.join(str(err).split())}") from None
     spec = build(GridSpec, contents, overrides=overrides or [], context=str(path))
     spec.name = spec.name or path.stem
     for key in ("methods", "domains", "datasets", "seeds"):

@@ -201,7 +201,8 @@ class Trainer:
         try:
             step = self._train_loop(start)
         except Exception as err:
-            error = f"{type(err).__name__}: {err}"
+            # one line: some errors (torch's C++ ones, e.g. a full disk) carry a whole stack
+            error = f"{type(err).__name__}: {(str(err).splitlines() or [''])[0]}"
             record.update_meta(status="failed", step=self._step, error=error, ended=now())
             (record.path / "error.txt").write_text(traceback.format_exc())
             raise RunFailed(f"run failed at step {self._step}: {error} (record: {record.path})"
