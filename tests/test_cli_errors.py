@@ -284,3 +284,15 @@ def test_ctrl_c_stops_training_cleanly_and_the_run_resumes(tmp_path, collected_r
                      "continues from its last checkpoint)"]
     meta = json.loads((run / "meta.json").read_text())
     assert meta["status"] == "running" and meta["step"] >= 50  # resumable, not failed
+
+
+def test_collect_refuses_a_folder_holding_another_domains_episode(capsys, tmp_path, collected):
+    buffer = tmp_path / "local" / "quadruped" / "random" / "buffer"
+    buffer.mkdir(parents=True)
+    foreign = episode_files(collected["walker"])[0]
+    shutil.copy(foreign, buffer / foreign.name)
+    line = run_cli(capsys, "collect", "domain=quadruped", "episodes=2", f"data_root={tmp_path}")
+    assert line.startswith(f"zsrl collect: error: {buffer / foreign.name}: observation width "
+                           f"24 is not quadruped's (78)")
+    assert [p.name for p in buffer.iterdir()] == [foreign.name]  # nothing collected or marked
+    assert not (buffer.parent / "meta.json").exists()

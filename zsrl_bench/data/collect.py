@@ -34,6 +34,7 @@ from zsrl_bench.core.atomic import atomic_open, write_json
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.exorl import (
     KEYS,
+    DatasetError,
     buffer_dir,
     episode_index,
     episode_name,
@@ -41,7 +42,7 @@ from zsrl_bench.data.exorl import (
     write_episode,
 )
 from zsrl_bench.data.policies import CollectionPolicy, make_policy
-from zsrl_bench.envs import DomainEnv, get_domain
+from zsrl_bench.envs import DomainEnv, DomainSpec, get_domain
 from zsrl_bench.records.runs import now, package_versions, source_state
 
 CHECKPOINT_FORMAT = 1
@@ -102,6 +103,17 @@ def stored_episodes(buffer: Path) -> list[tuple[int, Path]]:
     """(index, path) of the ExORL-named episodes of a buffer, by episode index."""
     found = [(episode_index(p), p) for p in buffer.glob("*.npz")]
     return sorted((i, p) for i, p in found if i is not None)
+
+
+def _check_domain(stored: list[tuple[int, Path]], spec: DomainSpec) -> None:
+    """Every stored episode must be readable and of ``spec``'s domain (its observation width):
+    a foreign or corrupt file is named, and nothing is counted or marked complete."""
+    for _, path in stored:
+        obs = read_episode(path, ("observation",))["observation"]
+        if obs.ndim != 2 or obs.shape[1] != spec.obs_dim:
+            raise DatasetError(f"{path}: observation width {obs.shape[-1]} is not {spec.name}'s "
+                               f"({spec.obs_dim}); this folder holds another domain's episode: "
+                               f"move it out and rerun")
 
 
 def checkpoint_path(dataset_path: Path) -> Path:
@@ -189,6 +201,7 @@ def collect(domain: str, policy_name: str, episodes: int, root: Path, seed: int 
     buffer = buffer_dir(dataset_path)
     buffer.mkdir(parents=True, exist_ok=True)
     stored = stored_episodes(buffer)
+    _check_domain(stored, spec)
     start = len(stored)
     if start >= episodes:
         return dataset_path
