@@ -110,7 +110,8 @@ def test_rerun_skips_finished_and_resumes_failed(grid_file: Path, tmp_path: Path
     assert cell_state(seed1).state == "failed"
     assert cell_state(seed1).error == "RuntimeError: boom"
     counts = launch_local([seed0, seed1], workers=1, say=lambda _: None)
-    assert counts == {"finished": 1, "failed": 0, "skipped_finished": 1, "skipped_running": 0}
+    assert counts == {"finished": 1, "failed": 0, "skipped_finished": 1, "skipped_running": 0,
+                      "skipped_stale": 0}
     assert RunRecord(seed1.run_dir).read_meta()["status"] == "finished"
     assert json.loads(seed0.run_dir.joinpath("final.json").read_text())["last"] is None  # untouched
     again = launch_local([seed0, seed1], workers=1, say=lambda _: None)
@@ -197,3 +198,70 @@ def test_slurm_submission_script_carries_grid_resources(grid_file: Path, tmp_pat
     for line in ("#SBATCH --partition=gpu", "#SBATCH --gpus-per-node=2", "#SBATCH --time=90",
                  "#SBATCH --array=0-1%1", "#SBATCH --cpus-per-task=8"):
         assert line in script, line
+
+
+TRUTH_GRID = """
+name: truth
+methods: [fb]
+domains: [{domain}]
+datasets: [random]
+seeds: [0]
+source: local
+train:
+  steps: {steps}
+  eval_every: {steps}
+  eval_episodes: 1
+  log_every: 2
+  preset: tiny
+  tasks: [stand]
+  reward_set_size: 100
+"""
+
+
+def write_truth_grid(path: Path, steps: int = 4, domain: str = "walker") -> Path:
+    path.write_text(TRUTH_GRID.format(steps=steps, domain=domain))
+    return path
+
+
+def test_an_edited_grid_makes_its_records_stale(tmp_path: Path, data_root: Path,
+                                                capsys: pytest.CaptureFixture) -> None:
+    grid = write_truth_grid(tmp_path / "truth.yaml")
+    roots = [f"results_root={tmp_path / 'results'}", f"data_root={data_root}"]
+    assert cli.main(["grid", f"grid={grid}", "workers=1", *roots]) == 0
+    write_truth_grid(grid, steps=8)  # the grid now asks for another experiment
+    capsys.readouterr()
+    assert cli.main(["status", f"grid={grid}", roots[0]]) == 0
+    out = capsys.readouterr().out
+    assert "stale" in out and "train.steps" in out and "train.eval_every" in out
+    assert "%" not in out.splitlines()[1]  # no 4/8 (50%) of another config's steps
+    assert cli.main(["grid", f"grid={grid}", "workers=1", *roots]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 cell(s) are stale" in err[0] and "on_stale=rerun" in err[0]
+    assert cli.main(["grid", f"grid={grid}", "workers=1", "on_stale=keep", *roots]) == 0
+    assert "'skipped_stale': 1" in capsys.readouterr().err
+    code = cli.main(["report", f"grid={grid}", roots[0], "reps=200"])
+    err = capsys.readouterr().err
+    assert "leaving out 1 stale cell(s)" in err
+    assert code == 2 and "no run" in err.lower()  # the only run was stale: nothing to report
+    assert cli.main(["grid", f"grid={grid}", "workers=1", "on_stale=rerun", *roots]) == 0
+    run = next((tmp_path / "results" / "runs").rglob("seed_0"))
+    assert json.loads((run / "meta.json").read_text())["step"] == 8
+    assert json.loads(run.with_name("seed_0.stale-1").joinpath("meta.json").read_text()
+                      )["step"] == 4
+    capsys.readouterr()
+    assert cli.main(["status", f"grid={grid}", roots[0]]) == 0
+    assert "finished" in capsys.readouterr().out
+
+
+def test_a_cell_that_fails_at_start_up_is_recorded_failed(tmp_path: Path, data_root: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    grid = write_truth_grid(tmp_path / "truth.yaml", domain="walkr")
+    roots = [f"results_root={tmp_path / 'results'}", f"data_root={data_root}"]
+    assert cli.main(["grid", f"grid={grid}", "workers=1", *roots]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "1 cell(s) failed (1 failed on their input" in err and "change the grid file" in err
+    assert cli.main(["status", f"grid={grid}", roots[0]]) == 0
+    row = capsys.readouterr().out.splitlines()[1]
+    assert "failed" in row and "unknown domain 'walkr'" in row
+    meta = json.loads(next((tmp_path / "results" / "runs").rglob("meta.json")).read_text())
+    assert meta["status"] == "failed" and meta["exit_code"] == 2

@@ -10,7 +10,7 @@ from typing import Any
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, results_root
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
-from zsrl_bench.launch.runner import cell_state, launch_local, launch_slurm
+from zsrl_bench.launch.runner import cell_state, failure_advice, launch_local, launch_slurm
 
 
 def _say(message: str) -> None:
@@ -23,6 +23,8 @@ class GridConfig:
     launcher: str = "local"  # local | slurm
     workers: int | None = None  # local parallel runs; default: one per CPU core (GPU on cuda)
     dry_run: bool = False  # print one `zsrl train ...` line per cell and exit
+    # cells whose run record holds another config: refuse | rerun (record moved aside) | keep
+    on_stale: str = "refuse"
     slurm: dict[str, Any] = field(default_factory=dict)  # overrides: slurm.partition=gpu
     results_root: str | None = None
     data_root: str | None = None
@@ -64,11 +66,13 @@ def run_grid(cfg: GridConfig) -> None:
                 _say(f"dataset local/{domain}/{dataset}: ensuring {spec.collect.episodes} episodes")
                 collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed)
     if cfg.launcher == "local":
-        counts = launch_local(runnable, cfg.workers or default_workers(spec), _say)
+        codes: dict[int, int] = {}
+        counts = launch_local(runnable, cfg.workers or default_workers(spec), _say,
+                              cfg.on_stale, codes)
         _say(f"grid {spec.name}: {counts}")
         if counts["failed"]:
-            raise UserError(f"{counts['failed']} cell(s) failed; `zsrl status grid={cfg.grid}` "
-                            f"shows their errors, rerunning resumes them")
+            raise UserError(f"{counts['failed']} cell(s) failed ({failure_advice(codes)}); "
+                            f"`zsrl status grid={cfg.grid}` shows each error")
     elif cfg.launcher == "slurm":
         launch_slurm(spec, runnable, results_root(cfg.results_root), _say)
     else:
@@ -92,7 +96,11 @@ def run_status(cfg: StatusConfig) -> None:
         else:
             s = cell_state(cell)
             state, error = s.state, s.error or ""
-            progress = f"{s.step}/{s.steps} ({100 * s.step / max(s.steps, 1):.0f}%)"
+            if state == "stale":  # the record's steps belong to another config
+                progress = f"{s.step} (other cfg)"
+            else:
+                done = min(s.step, s.steps)
+                progress = f"{done}/{s.steps} ({100 * done / max(s.steps, 1):.0f}%)"
         counts[state] = counts.get(state, 0) + 1
         print(f"{cell.method:<8s} {cell.domain:<10s} {cell.dataset:<8s} {cell.regime:<6s} "
               f"{cell.seed:>4d} {state:<12s} {progress:>18s}  {error}")
@@ -109,7 +117,12 @@ class ReportConfig:
 def run_report(cfg: ReportConfig) -> None:
     from analysis.report import build_report
 
-    spec, all_cells, _ = _grid_cells(cfg)
-    wanted = {(c.method, c.domain, c.dataset, c.regime, c.seed) for c in all_cells}
+    spec, all_cells, missing = _grid_cells(cfg)
+    stale = [c for c in all_cells if c.method not in missing and cell_state(c).state == "stale"]
+    if stale:
+        _say(f"report: leaving out {len(stale)} stale cell(s) whose records hold another config "
+             f"than the grid (`zsrl status grid={cfg.grid}` lists them)")
+    wanted = {(c.method, c.domain, c.dataset, c.regime, c.seed) for c in all_cells
+              if c not in stale}
     out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps)
     print(f"report of grid {spec.name}: {out.get('out_dir', '')}")

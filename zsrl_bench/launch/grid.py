@@ -153,9 +153,11 @@ def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None
         for domain in spec.domains:
             for dataset in spec.datasets:
                 for seed in spec.seeds:
-                    cfg = TrainConfig(**{**base, "algorithm": method, "domain": domain,
-                                         "dataset": dataset, "source": spec.source,
-                                         "seed": seed, "subsample": spec.subsample})
+                    # typed and validated as `zsrl train` would parse it
+                    cfg = build(TrainConfig, {**base, "algorithm": method, "domain": domain,
+                                              "dataset": dataset, "source": spec.source,
+                                              "seed": seed, "subsample": spec.subsample},
+                                context=f"grid {spec.name}")
                     cfg.results_root = results_root or cfg.results_root
                     cfg.data_root = data_root or cfg.data_root
                     out.append(Cell(method, domain, dataset, seed, cfg))

@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch.grid import Cell, GridSpec
 from zsrl_bench.records.lock import RunLocked, is_locked
 from zsrl_bench.records.runs import RunRecord
@@ -33,10 +34,28 @@ class CellState:
     error: str | None = None
 
 
+def stale_keys(cell: Cell) -> list[str]:
+    """Config keys in which the cell's run record differs from the cell ([] if none or no
+    record): such a record is stale, another experiment than the grid now describes."""
+    from zsrl_bench.training.trainer import config_difference, expected_config_yaml
+
+    record = RunRecord(cell.run_dir)
+    if not record.config_path.is_file():
+        return []
+    try:
+        expected = expected_config_yaml(cell.config)
+    except UserError:  # the cell itself is invalid (e.g. an unknown preset): training says so
+        return []
+    return config_difference(record.config_path, expected)
+
+
 def cell_state(cell: Cell) -> CellState:
     record = RunRecord(cell.run_dir)
     meta = record.read_meta()
     step, steps = int(meta.get("step") or 0), cell.config.steps
+    stale = stale_keys(cell)
+    if stale:
+        return CellState("stale", step, steps, f"record's config differs in {', '.join(stale)}")
     if meta.get("status") == "finished" and record.final_path.is_file():
         return CellState("finished", step, steps)
     if is_locked(cell.run_dir):
@@ -58,28 +77,90 @@ def run_cell_subprocess(cell: Cell, threads: int) -> tuple[Cell, int, float]:
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     began = time.perf_counter()
     with (cell.run_dir / "train.log").open("a") as log:
-        code = subprocess.call([sys.executable, "-m", "zsrl_bench.cli.app", "train", *cell.argv(),
+        code = subprocess.call([sys.executable, "-m", "zsrl_bench.cli", "train", *cell.argv(),
                                 "progress=false"], stdout=log, stderr=subprocess.STDOUT, env=env)
+    if code not in (0, EXIT_LOCKED):
+        record_failure(cell, code)
     return cell, code, time.perf_counter() - began
 
 
+def record_failure(cell: Cell, code: int) -> None:
+    """Make a failed cell's record say so, also when the trainer never got to write one (a bad
+    option, a missing dataset): status failed, the log's last line as the error, the exit code."""
+    record = RunRecord(cell.run_dir)
+    try:
+        meta = record.read_meta()
+    except UserError:
+        meta = {}
+    lines = [line for line in (cell.run_dir / "train.log").read_text().splitlines()
+             if line.strip()] if (cell.run_dir / "train.log").is_file() else []
+    error = meta.get("error") if meta.get("status") == "failed" else None
+    record.update_meta(status="failed", step=int(meta.get("step") or 0), exit_code=code,
+                       error=error or (lines[-1] if lines else f"exit code {code}"))
+
+
+def failure_advice(codes: dict[int, int]) -> str:
+    """What to do about failed cells, by exit code: 2 is bad input, 1 failed while training."""
+    parts = []
+    if codes.get(2):
+        parts.append(f"{codes[2]} failed on their input (a grid option or the data): change the "
+                     f"grid file or the data, then rerun")
+    other = sum(n for code, n in codes.items() if code != 2)
+    if other:
+        parts.append(f"{other} failed while training: a rerun resumes them from their last "
+                     f"checkpoint")
+    return "; ".join(parts)
+
+
+ON_STALE = ("refuse", "rerun", "keep")
+
+
+def set_aside(run_dir: Path) -> Path:
+    """Move a stale run directory out of the way (``<run_dir>.stale-<n>``); returns the new path."""
+    n = 1
+    while run_dir.with_name(f"{run_dir.name}.stale-{n}").exists():
+        n += 1
+    return run_dir.rename(run_dir.with_name(f"{run_dir.name}.stale-{n}"))
+
+
 def launch_local(cells: Sequence[Cell], workers: int,
-                 say: Callable[[str], None] = print) -> dict[str, int]:
+                 say: Callable[[str], None] = print, on_stale: str = "refuse",
+                 failed_codes: dict[int, int] | None = None) -> dict[str, int]:
     """Run every unfinished, unlocked cell with ``workers`` parallel processes.
 
-    Returns counts: finished (now), failed, skipped_finished, skipped_running.
+    A stale cell (its record holds another config) is refused by default (one error naming
+    them), retrained after moving its record aside (``on_stale="rerun"``) or left alone
+    (``"keep"``). ``failed_codes`` collects the exit codes of failed cells. Returns counts:
+    finished (now), failed, skipped_finished, skipped_running, skipped_stale.
     """
-    counts = {"finished": 0, "failed": 0, "skipped_finished": 0, "skipped_running": 0}
-    todo = []
+    if on_stale not in ON_STALE:
+        raise UserError(f"on_stale={on_stale!r}; known: {', '.join(ON_STALE)}")
+    counts = {"finished": 0, "failed": 0, "skipped_finished": 0, "skipped_running": 0,
+              "skipped_stale": 0}
+    todo, stale = [], []
     for cell in cells:
-        state = cell_state(cell).state
-        if state == "finished":
+        state = cell_state(cell)
+        if state.state == "finished":
             counts["skipped_finished"] += 1
-        elif state == "running":
+        elif state.state == "running":
             counts["skipped_running"] += 1
             say(f"skip (running elsewhere): {cell.label()}")
+        elif state.state == "stale":
+            stale.append((cell, state.error))
         else:
             todo.append(cell)
+    if stale and on_stale == "refuse":
+        cell, why = stale[0]
+        raise UserError(f"{len(stale)} cell(s) are stale, their run records hold another config "
+                        f"than the grid (e.g. {cell.label()}: {why}); rerun with "
+                        f"on_stale=rerun to retrain them (old records move to "
+                        f"<run_dir>.stale-N) or on_stale=keep to leave them and run the rest")
+    for cell, _ in stale:
+        if on_stale == "rerun":
+            say(f"stale: {cell.label()}: record moved to {set_aside(cell.run_dir)}")
+            todo.append(cell)
+        else:
+            counts["skipped_stale"] += 1
     say(f"{len(todo)} cell(s) to run with {workers} worker(s); {counts['skipped_finished']} "
         f"finished, {counts['skipped_running']} running elsewhere")
     threads = threads_per_worker(workers)
@@ -95,6 +176,8 @@ def launch_local(cells: Sequence[Cell], workers: int,
                 outcome = "skipped (running elsewhere)"
             else:
                 counts["failed"] += 1
+                if failed_codes is not None:
+                    failed_codes[code] = failed_codes.get(code, 0) + 1
                 error = RunRecord(cell.run_dir).read_meta().get("error") or f"exit code {code}"
                 outcome = f"FAILED: {error} (log: {cell.run_dir / 'train.log'})"
             say(f"[{done}/{len(todo)}] {cell.label()}: {outcome} ({seconds:.0f} s)")
@@ -132,7 +215,13 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
     """Submit the unfinished cells as one submitit job array; returns the jobs."""
     import submitit
 
-    todo = [c for c in cells if cell_state(c).state not in ("finished", "running")]
+    states = {c.run_dir: cell_state(c).state for c in cells}
+    stale = [c for c in cells if states[c.run_dir] == "stale"]
+    if stale:
+        raise UserError(f"{len(stale)} cell(s) are stale (their run records hold another config "
+                        f"than the grid, e.g. {stale[0].label()}); run `zsrl status` for the "
+                        f"keys, then move those run directories aside or change the grid")
+    todo = [c for c in cells if states[c.run_dir] not in ("finished", "running")]
     folder = Path(spec.slurm.folder or results_root / "slurm" / spec.name)
     executor = submitit.AutoExecutor(folder=folder, cluster=spec.slurm.cluster,
                                      slurm_max_num_timeout=spec.slurm.max_requeues)

@@ -12,6 +12,7 @@ import math
 import sys
 import time
 import traceback
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -82,6 +83,31 @@ def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
     return OmegaConf.to_yaml({"train": train, "algorithm": to_dict(algo_cfg)})
 
 
+# where a run's files live, not what it computes: moving data or results keeps a run resumable
+LOCATION_KEYS = frozenset({"train.data_root", "train.results_root", "train.run_dir"})
+
+
+def config_difference(path: Path, expected_yaml: str) -> list[str]:
+    """The ``section.key`` names, locations aside, in which the config file ``path`` differs
+    from ``expected_yaml`` ([] when equal or absent; ["layout"] when only the text differs)."""
+    if not path.is_file() or path.read_text() == expected_yaml:
+        return []
+    old = OmegaConf.to_container(OmegaConf.load(path))
+    new = OmegaConf.to_container(OmegaConf.create(expected_yaml))
+    keys = sorted({(s, k) for section in (old, new) for s in section
+                   for k in (section.get(s) or {})})
+    diff = [f"{s}.{k}" for s, k in keys
+            if (old.get(s) or {}).get(k) != (new.get(s) or {}).get(k)]
+    moved = [key for key in diff if key in LOCATION_KEYS]
+    return [key for key in diff if key not in LOCATION_KEYS] or ([] if moved else ["layout"])
+
+
+def expected_config_yaml(cfg: TrainConfig) -> str:
+    """The config.yaml a run of ``cfg`` writes (train options and the resolved algorithm
+    config: defaults, per-run rows, preset, overrides): a grid cell's full identity."""
+    return config_yaml(cfg, algorithm_config(cfg))
+
+
 class Trainer:
     """Holds a run's dataset, agent, RNG and record; ``run()`` trains to ``steps``."""
 
@@ -101,13 +127,10 @@ class Trainer:
         self.yaml = config_yaml(cfg, self.algo_cfg)
 
     def _check_same_config(self) -> None:
-        path = self.record.config_path
-        if path.is_file() and path.read_text() != self.yaml:
-            old = OmegaConf.to_container(OmegaConf.load(path))
-            new = OmegaConf.to_container(OmegaConf.create(self.yaml))
-            diff = [f"{s}.{k}" for s in new for k in new[s] if old.get(s, {}).get(k) != new[s][k]]
+        diff = config_difference(self.record.config_path, self.yaml)
+        if diff:
             raise UserError(f"{self.record.path} holds a run with a different config "
-                            f"({', '.join(diff) or 'layout'}); choose another run_dir= or "
+                            f"({', '.join(diff)}); choose another run_dir= or "
                             f"delete that directory")
 
     def setup(self) -> None:
