@@ -85,7 +85,7 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     check_unique_runs(runs)
     check_poolable({row.path: store.configs[row.run] for row in runs.itertuples()})
     found = {tuple(r) for r in runs[RUN_KEY].astype(object).itertuples(index=False)}
-    missing = sorted({(str(m), str(d), str(ds), str(r), int(s)) for m, d, ds, r, s in cells}
+    missing = sorted({(str(m), str(d), str(ds), str(r), int(s)) for m, d, ds, r, s, *_ in cells}
                      - found) if cells is not None else []
     status = runs["status"].astype(str)
     used = runs[(include_failed | (status != "failed")) & (runs["evals"] > 0)]
@@ -257,7 +257,7 @@ def _aggregate_md(aggregates: dict[str, pd.DataFrame], matrices: dict[str, score
                   ) -> list[str]:
     if all(f.empty for f in aggregates.values()):
         return ["No (domain, dataset, task) is shared by every method of this regime, so there "
-                "are no aggregates; report the methods separately (cells=...)."]
+                "are no aggregates; report the methods separately (a grid per set of methods)."]
     lines = ["| method | IQM, best [95 % CI] | IQM, last [95 % CI] | runs | tasks |",
              "|:--|--:|--:|--:|--:|"]
     best, last = (aggregates[p].set_index("method") for p in PROTOCOLS)

@@ -50,7 +50,9 @@ POOL_IGNORED = frozenset({"train.seed", "train.run_dir", "train.results_root", "
                           "train.device", "train.log_every", "train.checkpoint_every",
                           "train.progress"})
 
-GridFilter = Collection[tuple[str, str, str, str, int]] | Callable[[dict[str, Any]], bool]
+# (method, domain, dataset, regime, seed[, source]) of the wanted runs, or a predicate on rows
+GridFilter = (Collection[tuple[str, str, str, str, int] | tuple[str, str, str, str, int, str]]
+              | Callable[[dict[str, Any]], bool])
 
 try:
     _YAML_LOADER: Any = yaml.CSafeLoader
@@ -82,8 +84,11 @@ def _keep(grid_filter: GridFilter | None) -> Callable[[dict[str, Any]], bool]:
         return lambda row: True
     if callable(grid_filter):
         return grid_filter
-    wanted = {(str(m), str(d), str(ds), str(r), int(s)) for m, d, ds, r, s in grid_filter}
-    return lambda row: tuple(row[k] for k in RUN_KEY) in wanted
+    wanted = {(str(m), str(d), str(ds), str(r), int(s), *(str(x) for x in rest))
+              for m, d, ds, r, s, *rest in grid_filter}
+    # a 6-tuple also names the source: runs of one dataset name from two sources differ
+    keys = [*RUN_KEY, "source"] if any(len(w) == 6 for w in wanted) else RUN_KEY
+    return lambda row: tuple(row[k] for k in keys) in wanted
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -319,7 +324,7 @@ def check_poolable(runs_configs: Mapping[str, Mapping[str, Any]]) -> None:
                     f"cannot pool the runs of cell {'/'.join(cell)}: config key {key}{more} "
                     f"differs: {first.get(key, '<missing>')!r} in {first_run} vs "
                     f"{flat.get(key, '<missing>')!r} in {run}; report them separately "
-                    f"(cells=...) or rerun them with one config")
+                    f"(one grid per report: zsrl report grid=...) or rerun them with one config")
 
 
 def check_unique_runs(runs: pd.DataFrame) -> None:
@@ -330,4 +335,5 @@ def check_unique_runs(runs: pd.DataFrame) -> None:
         same = dup[(dup[RUN_KEY] == first[RUN_KEY]).all(axis=1)]["path"].tolist()
         raise UserError(f"{len(same)} run directories for "
                         f"{'/'.join(str(first[k]) for k in RUN_KEY)}: {same[0]} and {same[1]}; "
-                        f"restrict the report with cells=... or move one away")
+                        f"report one grid at a time (zsrl report grid=..., whose cells name "
+                        f"their source) or move one away")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import threading
 from pathlib import Path
 
@@ -265,3 +266,25 @@ def test_a_cell_that_fails_at_start_up_is_recorded_failed(tmp_path: Path, data_r
     assert "failed" in row and "unknown domain 'walkr'" in row
     meta = json.loads(next((tmp_path / "results" / "runs").rglob("meta.json")).read_text())
     assert meta["status"] == "failed" and meta["exit_code"] == 2
+
+
+def test_runs_of_one_cell_from_two_sources_are_different_cells(tmp_path: Path,
+                                                                data_root: Path,
+                                                                capsys: pytest.CaptureFixture
+                                                                ) -> None:
+    grid = write_truth_grid(tmp_path / "truth.yaml")
+    results = tmp_path / "results"
+    assert cli.main(["grid", f"grid={grid}", "workers=1", f"results_root={results}",
+                     f"data_root={data_root}"]) == 0
+    local = next(results.rglob("seed_0"))
+    exorl = Path(str(local).replace("local-random", "exorl-random"))
+    shutil.copytree(local, exorl)  # the same cell names, trained on the "exorl" source
+    for name in ("config.yaml", "meta.json"):
+        path = exorl / name
+        path.write_text(path.read_text().replace("local", "exorl"))
+    capsys.readouterr()
+    assert cli.main(["report", f"grid={grid}", f"results_root={results}", "reps=200"]) == 0
+    from analysis.store import load_store
+
+    wanted = [("fb", "walker", "random", "full", 0, "exorl")]
+    assert list(load_store(results, wanted).runs["source"]) == ["exorl"]

@@ -155,3 +155,4 @@ def test_report_without_runs(tmp_path: Path) -> None:
     write_run(tmp_path, "fb", "walker", "rnd", 0, [10], tasks=["stand"], status="failed")
     with pytest.raises(UserError, match=r"none of the 1 runs .*\(1 failed; failed runs are left"):
         build_report(tmp_path, "failed", progress=False)
+

@@ -122,7 +122,7 @@ def run_report(cfg: ReportConfig) -> None:
     if stale:
         _say(f"report: leaving out {len(stale)} stale cell(s) whose records hold another config "
              f"than the grid (`zsrl status grid={cfg.grid}` lists them)")
-    wanted = {(c.method, c.domain, c.dataset, c.regime, c.seed) for c in all_cells
-              if c not in stale}
+    wanted = {(c.method, c.domain, c.dataset, c.regime, c.seed, c.config.source)
+              for c in all_cells if c not in stale}
     out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps)
     print(f"report of grid {spec.name}: {out.get('out_dir', '')}")
