@@ -288,3 +288,17 @@ def test_runs_of_one_cell_from_two_sources_are_different_cells(tmp_path: Path,
 
     wanted = [("fb", "walker", "random", "full", 0, "exorl")]
     assert list(load_store(results, wanted).runs["source"]) == ["exorl"]
+
+
+def test_grid_prints_progress_lines_for_running_cells(tmp_path: Path, data_root: Path,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    grid = write_truth_grid(tmp_path / "truth.yaml", steps=1500)
+    grid.write_text(grid.read_text().replace("log_every: 2", "log_every: 50"))
+    assert cli.main(["grid", f"grid={grid}", "workers=1", "progress_every=0.3",
+                     f"results_root={tmp_path / 'results'}", f"data_root={data_root}"]) == 0
+    err = capsys.readouterr().err
+    assert "each cell's output: <run_dir>/train.log" in err
+    lines = [line for line in err.splitlines() if line.startswith("[progress] ")]
+    assert lines, err
+    running = [line for line in lines if ": running " in line]
+    assert running and all("/1500 (" in line and "upd/s" in line for line in running)

@@ -25,6 +25,8 @@ class GridConfig:
     dry_run: bool = False  # print one `zsrl train ...` line per cell and exit
     # cells whose run record holds another config: refuse | rerun (record moved aside) | keep
     on_stale: str = "refuse"
+    # seconds between progress lines of the running cells (in place on a terminal); 0: none
+    progress_every: float = 30.0
     slurm: dict[str, Any] = field(default_factory=dict)  # overrides: slurm.partition=gpu
     results_root: str | None = None
     data_root: str | None = None
@@ -68,7 +70,7 @@ def run_grid(cfg: GridConfig) -> None:
     if cfg.launcher == "local":
         codes: dict[int, int] = {}
         counts = launch_local(runnable, cfg.workers or default_workers(spec), _say,
-                              cfg.on_stale, codes)
+                              cfg.on_stale, codes, cfg.progress_every, sys.stderr.isatty())
         _say(f"grid {spec.name}: {counts}")
         if counts["failed"]:
             raise UserError(f"{counts['failed']} cell(s) failed ({failure_advice(codes)}); "

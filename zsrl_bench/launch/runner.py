@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -115,6 +116,70 @@ def failure_advice(codes: dict[int, int]) -> str:
 ON_STALE = ("refuse", "rerun", "keep")
 
 
+def progress_line(cell: Cell) -> str:
+    """One cell's progress: state, step/total, updates/s and ETA from its progress.json."""
+    progress = RunRecord(cell.run_dir).read_progress()
+    step, steps = int(progress.get("step") or 0), cell.config.steps
+    rate = float(progress.get("updates_per_s") or 0.0)
+    if not progress:
+        return f"{cell.label()}: starting (log: {cell.run_dir / 'train.log'})"
+    eta = f", ETA {_duration((steps - step) / rate)}" if rate > 0 and step < steps else ""
+    return (f"{cell.label()}: running {min(step, steps)}/{steps} "
+            f"({100 * min(step, steps) / max(steps, 1):.0f}%), {rate:.1f} upd/s{eta}")
+
+
+def _duration(seconds: float) -> str:
+    minutes, secs = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
+
+
+class ProgressBoard:
+    """Every ``every`` seconds, one line per running cell: rewritten in place on a terminal
+    (``live``), printed as plain lines otherwise (a log)."""
+
+    def __init__(self, say: Callable[[str], None], every: float, live: bool) -> None:
+        self.say, self.every, self.live = say, every, live
+        self.running: dict[Path, Cell] = {}
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.shown = 0
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self) -> ProgressBoard:
+        if self.every > 0:
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        if self.thread.is_alive():
+            self.thread.join()
+
+    def started(self, cell: Cell) -> None:
+        with self.lock:
+            self.running[cell.run_dir] = cell
+
+    def finished(self, cell: Cell) -> None:
+        with self.lock:
+            self.running.pop(cell.run_dir, None)
+        self.shown = 0  # the next board starts below the finished cell's line
+
+    def _loop(self) -> None:
+        while not self.stop.wait(self.every):
+            with self.lock:
+                lines = [progress_line(cell) for cell in self.running.values()]
+            if not lines:
+                continue
+            if self.live:  # move up over the previous board and clear each line
+                prefix = f"\x1b[{self.shown}F" if self.shown else ""
+                self.say(prefix + "\n".join(f"\x1b[2K{line}" for line in lines))
+                self.shown = len(lines)
+            else:
+                for line in lines:
+                    self.say(f"[progress] {line}")
+
+
 def set_aside(run_dir: Path) -> Path:
     """Move a stale run directory out of the way (``<run_dir>.stale-<n>``); returns the new path."""
     n = 1
@@ -125,12 +190,14 @@ def set_aside(run_dir: Path) -> Path:
 
 def launch_local(cells: Sequence[Cell], workers: int,
                  say: Callable[[str], None] = print, on_stale: str = "refuse",
-                 failed_codes: dict[int, int] | None = None) -> dict[str, int]:
+                 failed_codes: dict[int, int] | None = None, progress_every: float = 0.0,
+                 live: bool = False) -> dict[str, int]:
     """Run every unfinished, unlocked cell with ``workers`` parallel processes.
 
     A stale cell (its record holds another config) is refused by default (one error naming
     them), retrained after moving its record aside (``on_stale="rerun"``) or left alone
-    (``"keep"``). ``failed_codes`` collects the exit codes of failed cells. Returns counts:
+    (``"keep"``). ``failed_codes`` collects the exit codes of failed cells; ``progress_every``
+    > 0 shows a :class:`ProgressBoard` every that many seconds. Returns counts:
     finished (now), failed, skipped_finished, skipped_running, skipped_stale.
     """
     if on_stale not in ON_STALE:
@@ -162,10 +229,20 @@ def launch_local(cells: Sequence[Cell], workers: int,
         else:
             counts["skipped_stale"] += 1
     say(f"{len(todo)} cell(s) to run with {workers} worker(s); {counts['skipped_finished']} "
-        f"finished, {counts['skipped_running']} running elsewhere")
+        f"finished, {counts['skipped_running']} running elsewhere (each cell's output: "
+        f"<run_dir>/train.log)")
     threads = threads_per_worker(workers)
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = [pool.submit(run_cell_subprocess, cell, threads) for cell in todo]
+    with ProgressBoard(say, progress_every, live) as board, \
+            ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+
+        def run(cell: Cell) -> tuple[Cell, int, float]:
+            board.started(cell)
+            try:
+                return run_cell_subprocess(cell, threads)
+            finally:
+                board.finished(cell)
+
+        futures = [pool.submit(run, cell) for cell in todo]
         for done, future in enumerate(futures, 1):
             cell, code, seconds = future.result()
             if code == 0:

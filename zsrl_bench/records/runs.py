@@ -93,6 +93,19 @@ class RunRecord:
     final_path = property(lambda self: self.path / "final.json")
     checkpoint_path = property(lambda self: self.path / "checkpoints" / "latest.pt")
     diagnostics_dir = property(lambda self: self.path / "diagnostics")
+    progress_path = property(lambda self: self.path / "progress.json")
+
+    def write_progress(self, step: int, steps: int, updates_per_s: float) -> None:
+        """progress.json: where a running trainer is (read by ``zsrl grid``'s progress lines)."""
+        write_json(self.progress_path, {"step": step, "steps": steps,
+                                        "updates_per_s": updates_per_s, "time": now()})
+
+    def read_progress(self) -> dict[str, Any]:
+        """progress.json's content, {} when absent or being replaced."""
+        try:
+            return json.loads(self.progress_path.read_text())
+        except (OSError, ValueError):
+            return {}
 
     def read_meta(self) -> dict[str, Any]:
         """meta.json's content ({} when absent); a corrupt file is one clear error."""

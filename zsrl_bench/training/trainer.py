@@ -255,6 +255,7 @@ class Trainer:
                 row["updates_per_s"] = (step - since) / elapsed if elapsed > 0 else float("nan")
                 tick, since = time.perf_counter(), step
                 pending.append(row)
+                self.record.write_progress(step, cfg.steps, row["updates_per_s"])
             if step % cfg.eval_every == 0 or step == cfg.steps:
                 self.record.append_rows(self.record.train_path, pending)
                 pending = []
