@@ -296,3 +296,35 @@ def test_collect_refuses_a_folder_holding_another_domains_episode(capsys, tmp_pa
                            f"24 is not quadruped's (78)")
     assert [p.name for p in buffer.iterdir()] == [foreign.name]  # nothing collected or marked
     assert not (buffer.parent / "meta.json").exists()
+
+
+def test_training_on_a_dataset_with_nan_names_the_file(capsys, tmp_path, collected):
+    dataset = put_dataset(collected["walker"], tmp_path, "walker")
+    path = episode_files(dataset)[0]
+    episode = read_episode(path)
+    episode["observation"][3, 2] = np.nan
+    write_episode(path, episode)
+    line = run_cli(capsys, *TRAIN, f"run_dir={tmp_path / 'run'}", f"data_root={tmp_path}")
+    assert line == f"zsrl train: error: {path}: observation row 3 is not finite (NaN or inf); " \
+                   f"remove or re-collect this episode"
+
+
+def test_a_run_records_an_untracked_source_file(tmp_path, collected_root):
+    import json
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[1]  # the tests run in a git checkout (as CI's)
+    assert subprocess.run(["git", "rev-parse"], cwd=repo, capture_output=True).returncode == 0
+    runs = {}
+    extra = repo / "algorithms" / "_untracked_provenance_probe.py"
+    try:
+        for name in ("without", "with"):
+            if name == "with":
+                extra.write_text("# a new method file git does not know yet\n")
+            assert main([*TRAIN, f"run_dir={tmp_path / name}",
+                         f"data_root={collected_root}"]) == 0
+            runs[name] = json.loads((tmp_path / name / "meta.json").read_text())
+    finally:
+        extra.unlink(missing_ok=True)
+    assert runs["with"]["git_commit"].endswith("-dirty")
+    assert runs["with"]["git_diff_sha256"] not in (None, runs["without"]["git_diff_sha256"])
