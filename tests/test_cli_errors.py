@@ -328,3 +328,12 @@ def test_a_run_records_an_untracked_source_file(tmp_path, collected_root):
         extra.unlink(missing_ok=True)
     assert runs["with"]["git_commit"].endswith("-dirty")
     assert runs["with"]["git_diff_sha256"] not in (None, runs["without"]["git_diff_sha256"])
+
+
+@pytest.mark.parametrize("args", [("grid", "workers=0"), ("report", "reps=0"),
+                                  ("relabel", "workers=0"), ("collect", "threads=0")])
+def test_other_counts_must_be_positive(capsys, args):
+    command, option = args
+    key, value = option.split("=")
+    assert run_cli(capsys, command, option) == \
+        f"zsrl {command}: error: {key}={value}: must be an integer >= 1"

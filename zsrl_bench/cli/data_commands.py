@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from zsrl_bench.core.atomic import write_json
-from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.config import check_counts
 from zsrl_bench.core.paths import data_root, dataset_dir
 
 # The data modules import dm_control (and collection torch): each command imports what it needs
@@ -31,10 +31,7 @@ class CollectConfig:
 
 
 def run_collect(cfg: CollectConfig) -> None:
-    for key in ("episodes", "checkpoint_every", "threads"):
-        value = getattr(cfg, key)
-        if value is not None and value < 1:
-            raise UserError(f"{key}={value}: must be an integer >= 1")
+    check_counts(cfg, ("episodes", "checkpoint_every", "threads"))
     from zsrl_bench.data.collect import EpisodeReport, collect
     from zsrl_bench.data.dataset import load_raw
     from zsrl_bench.envs import get_domain
@@ -82,6 +79,7 @@ class RelabelConfig:
 
 
 def run_relabel(cfg: RelabelConfig) -> None:
+    check_counts(cfg, ("workers",))
     from zsrl_bench.data.relabel import relabel
     from zsrl_bench.envs import check_tasks, get_domain
 

@@ -7,6 +7,7 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from zsrl_bench.core.config import check_counts
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, results_root
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
@@ -48,6 +49,9 @@ def default_workers(spec: GridSpec) -> int:
 
 
 def run_grid(cfg: GridConfig) -> None:
+    check_counts(cfg, ("workers",))
+    if cfg.progress_every < 0:
+        raise UserError(f"progress_every={cfg.progress_every}: must be >= 0 (0: no progress)")
     spec, all_cells, missing = _grid_cells(cfg)
     if cfg.dry_run:
         for cell in all_cells:
@@ -119,6 +123,7 @@ class ReportConfig:
 def run_report(cfg: ReportConfig) -> None:
     from analysis.report import build_report
 
+    check_counts(cfg, ("reps",))
     spec, all_cells, missing = _grid_cells(cfg)
     stale = [c for c in all_cells if c.method not in missing and cell_state(c).state == "stale"]
     if stale:

@@ -57,6 +57,14 @@ def build(cls: type[T], *layers: Mapping[str, Any] | DictConfig, overrides: Sequ
     raise ConfigError(f"{context}: {message}" if context else message) from None
 
 
+def check_counts(config: Any, keys: Sequence[str]) -> None:
+    """Each named option that is set must be >= 1: one line naming key, value and range."""
+    for key in keys:
+        value = getattr(config, key)
+        if value is not None and value < 1:
+            raise ConfigError(f"{key}={value}: must be an integer >= 1")
+
+
 def parse(cls: type[T], args: Sequence[str]) -> T:
     """A command's config from its ``key=value`` arguments."""
     return build(cls, overrides=args)

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from zsrl_bench.core.config import ConfigError
+from zsrl_bench.core.config import check_counts
 from zsrl_bench.core.paths import results_root
 from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.records.runs import regime_name
@@ -68,7 +68,4 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
 
 def check_train_config(cfg: TrainConfig) -> None:
     """One line naming the option, its value and the allowed range for an out-of-range count."""
-    for key in COUNTS:
-        value = getattr(cfg, key)
-        if value is not None and value < 1:
-            raise ConfigError(f"{key}={value}: must be an integer >= 1")
+    check_counts(cfg, COUNTS)
