@@ -7,6 +7,7 @@ run directory (the trainer's default under ``results_root``), so reruns find the
 
 from __future__ import annotations
 
+import dataclasses
 import shlex
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -150,14 +151,14 @@ def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None
         if owned:
             raise ConfigError(f"grid {spec.name}: train option(s) {owned} are the grid's own "
                               f"fields ({GRID_OWNED[owned[0]]}); set them there, not in train:")
+        # typed and validated once per method, as `zsrl train` would parse it; the fields a cell
+        # varies are typed by GridSpec already
+        typed = build(TrainConfig, {**base, "algorithm": method, "source": spec.source,
+                                    "subsample": spec.subsample}, context=f"grid {spec.name}")
         for domain in spec.domains:
             for dataset in spec.datasets:
                 for seed in spec.seeds:
-                    # typed and validated as `zsrl train` would parse it
-                    cfg = build(TrainConfig, {**base, "algorithm": method, "domain": domain,
-                                              "dataset": dataset, "source": spec.source,
-                                              "seed": seed, "subsample": spec.subsample},
-                                context=f"grid {spec.name}")
+                    cfg = dataclasses.replace(typed, domain=domain, dataset=dataset, seed=seed)
                     cfg.results_root = results_root or cfg.results_root
                     cfg.data_root = data_root or cfg.data_root
                     out.append(Cell(method, domain, dataset, seed, cfg))

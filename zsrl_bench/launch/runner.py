@@ -38,11 +38,10 @@ class CellState:
 def stale_keys(cell: Cell) -> list[str]:
     """Config keys in which the cell's run record differs from the cell ([] if none or no
     record): such a record is stale, another experiment than the grid now describes."""
-    from zsrl_bench.training.trainer import config_difference, expected_config_yaml
-
     record = RunRecord(cell.run_dir)
     if not record.config_path.is_file():
         return []
+    from zsrl_bench.training.trainer import config_difference, expected_config_yaml  # torch
     try:
         expected = expected_config_yaml(cell.config)
     except UserError:  # the cell itself is invalid (e.g. an unknown preset): training says so
