@@ -219,7 +219,7 @@ def test_type_errors_name_the_key(capsys, tmp_path):
     line = run_cli(capsys, "train", "agent.lr_f=abc", f"data_root={tmp_path}")
     assert "agent override for fb: lr_f: Value 'abc'" in line
     line = run_cli(capsys, "train", "agent.lr=abc", f"data_root={tmp_path}")
-    assert "unknown option 'lr'; known: batch_size, z_dim" in line
+    assert "unknown option 'agent.lr'; known agent options: batch_size, z_dim" in line
 
 
 def test_duplicate_yaml_key_in_a_grid_names_file_and_lines(capsys, tmp_path):

@@ -89,10 +89,10 @@ def test_cell_command_reproduces_config(grid_file: Path, tmp_path: Path, data_ro
     cell = fb_cells(grid_file, tmp_path, data_root)[1]
     argv = cell.argv()
     assert "seed=1" in argv and "preset=tiny" in argv and "tasks=[stand]" in argv
-    from zsrl_bench.core.config import parse
-    from zsrl_bench.training.trainer import TrainConfig
+    from zsrl_bench.cli.schemas import SCHEMAS, train_config
+    from zsrl_bench.core.compose import compose
 
-    assert parse(TrainConfig, argv) == cell.config
+    assert train_config(compose(SCHEMAS["train"], argv).config) == cell.config
 
 
 def fake_record(cell, status: str, error: str | None = None) -> None:
@@ -166,7 +166,7 @@ def test_status_lists_states(grid_file: Path, tmp_path: Path, data_root: Path,
 def test_submitit_debug_executor_runs_cells(grid_file: Path, tmp_path: Path,
                                             data_root: Path) -> None:
     results = tmp_path / "results"
-    spec = load_grid(str(grid_file), ["slurm.cluster=debug"])
+    spec = load_grid(str(grid_file), {"cluster": "debug"})
     grid_cells = [c for c in cells(spec, str(results), str(data_root)) if c.method == "fb"][:1]
     jobs = launch_slurm(spec, grid_cells, results, say=lambda _: None)
     assert len(jobs) == 1
@@ -174,7 +174,7 @@ def test_submitit_debug_executor_runs_cells(grid_file: Path, tmp_path: Path,
     assert RunRecord(grid_cells[0].run_dir).read_meta()["status"] == "finished"
     # a requeue after preemption resubmits the same cell, which then resumes/finishes at once
     resubmission = jobs[0].submission().function.checkpoint()
-    assert resubmission.function.argv == grid_cells[0].argv()
+    assert resubmission.function.config == grid_cells[0].config
 
 
 def test_slurm_submission_script_carries_grid_resources(grid_file: Path, tmp_path: Path,
@@ -190,8 +190,8 @@ def test_slurm_submission_script_carries_grid_resources(grid_file: Path, tmp_pat
         (bin_dir / name).chmod(0o755)
     monkeypatch.setenv("PATH", f"{bin_dir}:{__import__('os').environ['PATH']}")
     results = tmp_path / "results"
-    spec = load_grid(str(grid_file), ["slurm.partition=gpu", "slurm.gpus=2", "slurm.time_min=90",
-                                      "slurm.array_parallelism=1"])
+    spec = load_grid(str(grid_file), {"partition": "gpu", "gpus": 2, "time_min": 90,
+                                      "array_parallelism": 1})
     grid_cells = [c for c in cells(spec, str(results), str(data_root)) if c.method == "fb"]
     jobs = launch_slurm(spec, grid_cells, results, say=lambda _: None)
     assert [j.job_id for j in jobs] == ["4242_0", "4242_1"]

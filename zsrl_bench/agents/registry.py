@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.core.config import build
 from zsrl_bench.core.errors import UserError
 
 
@@ -80,3 +81,24 @@ def get(name: str) -> AlgorithmSpec:
         known = ", ".join(sorted(_REGISTRY)) or "none"
         raise UserError(f"unknown algorithm {name!r}; known: {known}")
     return _REGISTRY[name]
+
+
+def method_layers(name: str, domain: str, dataset: str, regime: str,
+                  preset: str | None) -> list[dict[str, Any]]:
+    """The layers between a method's field defaults and ``agent.*`` overrides: its per-run
+    defaults (``for_run``: e.g. BREEZE's per-domain tables, HILP's per-domain gamma), then the
+    named preset."""
+    config_cls = get(name).config_cls
+    presets = config_cls.PRESETS
+    if preset and preset not in presets:
+        raise UserError(f"unknown preset {preset!r} for {name}; known: "
+                        f"{', '.join(presets) or 'none'}")
+    return [config_cls.for_run(domain, dataset, regime), presets[preset] if preset else {}]
+
+
+def method_config(name: str, domain: str, dataset: str, regime: str, preset: str | None,
+                  overrides: Mapping[str, Any] | None = None) -> MethodConfig:
+    """A method's config for one run: field defaults < per-run defaults < preset < overrides."""
+    layers = method_layers(name, domain, dataset, regime, preset)
+    return build(get(name).config_cls, *layers, dict(overrides or {}),
+                 context=f"agent override for {name}")

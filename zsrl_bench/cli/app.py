@@ -1,10 +1,15 @@
-"""The ``zsrl`` command: ``zsrl <command> key=value ...``."""
+"""The ``zsrl`` command: ``zsrl <command> [-m] [--cfg job] [--help] key=value ...``.
+
+Every command's options compose with Hydra (:mod:`zsrl_bench.core.compose`, schemas in
+:mod:`zsrl_bench.cli.schemas`); ``zsrl train -m`` sweeps run through the launcher
+(:mod:`zsrl_bench.cli.sweep`).
+"""
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import zsrl_bench.cli.data_commands as commands
@@ -16,7 +21,6 @@ from zsrl_bench.cli.grid_commands import (
     run_report,
     run_status,
 )
-from zsrl_bench.core.config import parse
 from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.launch.runner import EXIT_LOCKED
 from zsrl_bench.records.lock import RunLocked
@@ -43,7 +47,16 @@ def _list_algorithms(_: Any) -> None:
         print(f"{name:<10s} {spec.description}")
 
 
-def run_train(cfg: TrainConfig) -> None:
+def run_train(cmd: Any) -> None:
+    """One run of ``zsrl train`` (without -m): its sweep options must stay at their defaults."""
+    from zsrl_bench.cli.schemas import SWEEP_FIELDS, TrainCommand, train_config
+
+    default = TrainCommand()
+    used = [k for k in SWEEP_FIELDS if getattr(cmd, k) != getattr(default, k)]
+    if used:
+        raise UserError(f"{used[0]}= is a sweep option: add -m (zsrl train -m ...) to run the "
+                        f"command as a sweep through the launcher")
+    cfg = train_config(cmd)
     check_train_config(cfg)  # a bad count fails before the heavy imports
     from zsrl_bench.training.trainer import run_train as train  # torch: only when training
 
@@ -72,19 +85,71 @@ COMMANDS: dict[str, Command] = {
 }
 
 
+FLAGS = {"-m": "multirun", "--multirun": "multirun", "--cfg": "cfg", "-c": "cfg",
+         "-h": "help", "--help": "help"}
+
+
 def _usage() -> str:
-    lines = ["usage: zsrl <command> [key=value ...]", "", "commands:"]
+    lines = ["usage: zsrl <command> [-m] [--cfg job] [key=value ...]", "", "commands:"]
     lines += [f"  {name:<16s} {cmd.help}" for name, cmd in COMMANDS.items()]
-    lines += ["", "`zsrl <command> --help` lists a command's options."]
+    lines += ["", "Options use Hydra's override grammar: key=value, +key=value, ~key, "
+              "++key=value,", "lists [a,b], ${interpolation}; -m sweeps (zsrl train -m "
+              "seed=0,1,2).", "`zsrl <command> --help` lists a command's options; "
+              "`zsrl --shell-completion install=bash` completes them."]
     return "\n".join(lines)
 
 
-def _command_help(name: str, cmd: Command) -> str:
-    lines = [f"usage: zsrl {name} [key=value ...]", "", "options (default):"]
-    for f in fields(cmd.config_cls):  # type: ignore[arg-type]
-        default = f.default_factory() if callable(f.default_factory) else f.default
-        lines.append(f"  {f.name}={default}")
-    return "\n".join(lines)
+def _split_flags(name: str, rest: list[str]) -> tuple[dict[str, Any], list[str]]:
+    """The ``-m``, ``--cfg job`` and ``--help`` flags, and the overrides."""
+    flags: dict[str, Any] = {"multirun": False, "cfg": None, "help": False}
+    overrides: list[str] = []
+    args = iter(rest)
+    for arg in args:
+        flag = FLAGS.get(arg.split("=", 1)[0]) if arg.startswith("-") else None
+        if flag is None:
+            if arg.startswith("-") and "=" not in arg:
+                raise UserError(f"unknown flag {arg!r}; known: {', '.join(FLAGS)}")
+            overrides.append(arg)
+        elif flag == "cfg":
+            value = arg.split("=", 1)[1] if "=" in arg else next(args, None)
+            if value != "job":
+                raise UserError(f"--cfg {value or ''}: only `--cfg job` (the composed config "
+                                f"of zsrl {name}) is known")
+            flags["cfg"] = value
+        else:
+            flags[flag] = True
+    return flags, overrides
+
+
+def _run_command(name: str, cmd: Command, flags: dict[str, Any], overrides: list[str]) -> int:
+    from zsrl_bench.cli.schemas import SCHEMAS
+    from zsrl_bench.core.compose import compose
+
+    if cmd.config_cls is _NoConfig:
+        if overrides:
+            raise UserError(f"zsrl {name} takes no options (got {overrides[0]!r})")
+        cmd.run(None)
+        return 0
+    if flags["multirun"]:
+        if name != "train":
+            raise UserError("-m (a sweep) is for zsrl train; zsrl grid runs a grid file")
+        from zsrl_bench.cli.sweep import run_sweep, show_sweep
+
+        (show_sweep if flags["cfg"] else run_sweep)(overrides, _say)
+        return 0
+    schema = SCHEMAS[name]
+    composed = compose(schema, overrides, full_layer=bool(flags["cfg"]))
+    if flags["cfg"]:
+        from zsrl_bench.cli.schemas import show_config
+
+        print(show_config(name, composed), end="")
+        return 0
+    cmd.run(composed.config)
+    return 0
+
+
+def _say(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,16 +157,23 @@ def main(argv: list[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
+    if args[0] in ("-sc", "--shell-completion"):
+        from zsrl_bench.cli.completion import shell_completion
+
+        return shell_completion(args[1:], list(COMMANDS))
     name, rest = args[0], args[1:]
     if name not in COMMANDS:
         print(f"zsrl: unknown command {name!r}; known: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
     cmd = COMMANDS[name]
-    if rest and rest[0] in ("-h", "--help"):
-        print(_command_help(name, cmd))
-        return 0
     try:
-        cmd.run(parse(cmd.config_cls, rest))  # type: ignore[arg-type]
+        flags, overrides = _split_flags(name, rest)
+        if flags["help"]:
+            from zsrl_bench.cli.help import command_help
+
+            print(command_help(name, cmd.config_cls, cmd.help))
+            return 0
+        return _run_command(name, cmd, flags, overrides)
     except BrokenPipeError:  # e.g. `zsrl grid dry_run=true | head`
         sys.stderr.close()
         return 0
@@ -123,7 +195,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"zsrl {name}: error: {err.strerror or err}{where}; free space or fix the path and "
               f"rerun the same command", file=sys.stderr)
         return 1
-    return 0
 
 
 if __name__ == "__main__":

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from zsrl_bench.core.atomic import write_json
-from zsrl_bench.core.config import check_counts
-from zsrl_bench.core.paths import data_root, dataset_dir
+from zsrl_bench.core.config import check_counts, option
+from zsrl_bench.core.paths import data_root, data_root_option, dataset_dir
 
 # The data modules import dm_control (and collection torch): each command imports what it needs
 # when it runs, so that `zsrl --help` and one-line errors stay fast.
@@ -18,16 +18,19 @@ from zsrl_bench.core.paths import data_root, dataset_dir
 
 @dataclass
 class CollectConfig:
-    domain: str = "walker"  # walker | quadruped | jaco
-    policy: str = "random"  # collection policy (see zsrl_bench.data.policies)
-    episodes: int = 20  # total episodes the dataset should hold (rerun continues)
-    seed: int = 0  # collection seed; episode i uses (seed, i)
-    dataset: str | None = None  # dataset name; default: the policy's name
-    data_root: str | None = None  # default: $ZSRL_DATA or <repo>/datasets
-    preset: str | None = None  # learning policies: cpu | tiny (docs/collectors.md); None: URLB's
-    agent: dict[str, Any] = field(default_factory=dict)  # policy overrides: agent.batch_size=256
-    checkpoint_every: int = 1  # learning policies: episodes between agent checkpoints
-    threads: int | None = None  # torch CPU threads; None: torch's default (1 on a busy machine)
+    domain: str = option("walker", "walker | quadruped | jaco")
+    policy: str = option("random", "collection policy (see zsrl_bench.data.policies)")
+    episodes: int = option(20, "total episodes the dataset should hold (rerun continues)")
+    seed: int = option(0, "collection seed; episode i uses (seed, i)")
+    dataset: str | None = option(None, "dataset name; default: the policy's name")
+    data_root: str | None = data_root_option()
+    preset: str | None = option(None, "learning policies: cpu | tiny (docs/collectors.md); None: "
+                                      "URLB's settings")
+    agent: dict[str, Any] = option(help="the policy's options, e.g. agent.batch_size=256 (`--cfg "
+                                        "job` lists them)", factory=dict)
+    checkpoint_every: int = option(1, "learning policies: episodes between agent checkpoints")
+    threads: int | None = option(None, "torch CPU threads; None: torch's default (1 on a busy "
+                                       "machine)")
 
 
 def run_collect(cfg: CollectConfig) -> None:
@@ -70,12 +73,12 @@ def run_collect(cfg: CollectConfig) -> None:
 
 @dataclass
 class RelabelConfig:
-    domain: str = "walker"
-    dataset: str = "random"  # dataset name (folder under <source>/<domain>/)
-    source: str = "local"  # local | exorl
-    tasks: list[str] = field(default_factory=list)  # default: all tasks of the domain
-    workers: int = 1  # processes
-    data_root: str | None = None
+    domain: str = option("walker", "walker | quadruped | jaco | kitchen")
+    dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")
+    source: str = option("local", "local | exorl")
+    tasks: list[str] = option(help="tasks to label; default: all of the domain's", factory=list)
+    workers: int = option(1, "worker processes")
+    data_root: str | None = data_root_option()
 
 
 def run_relabel(cfg: RelabelConfig) -> None:
@@ -96,14 +99,15 @@ def run_relabel(cfg: RelabelConfig) -> None:
 
 @dataclass
 class DatasetSummaryConfig:
-    domain: str = "walker"
-    dataset: str = "random"  # dataset name (folder under <source>/<domain>/)
-    source: str = "local"  # local | exorl
-    compare: list[str] = field(default_factory=list)  # more datasets of the domain to overlay
-    grid: int = 20  # cells per axis of the coverage grid over the 2-D PCA projection
-    max_episodes: int | None = None  # first N sorted episodes of each dataset
-    out: str | None = None  # PNG path; default <dataset>/summary[_vs_<others>].png (+ .json)
-    data_root: str | None = None
+    domain: str = option("walker", "walker | quadruped | jaco | kitchen")
+    dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")
+    source: str = option("local", "local | exorl")
+    compare: list[str] = option(help="more datasets of the domain to overlay", factory=list)
+    grid: int = option(20, "cells per axis of the coverage grid over the 2-D PCA projection")
+    max_episodes: int | None = option(None, "first N sorted episodes of each dataset")
+    out: str | None = option(None, "PNG path; default <dataset>/summary[_vs_<others>].png (+ "
+                                   ".json)")
+    data_root: str | None = data_root_option()
 
 
 def run_dataset_summary(cfg: DatasetSummaryConfig) -> None:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-from zsrl_bench.core.config import check_counts
+from zsrl_bench.core.config import check_counts, option, to_dict
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.core.paths import data_root, results_root
+from zsrl_bench.core.paths import data_root, data_root_option, results_root, results_root_option
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
 from zsrl_bench.launch.runner import cell_state, failure_advice, launch_local, launch_slurm
 
@@ -18,40 +18,82 @@ def _say(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+GRID_HELP = "a shipped grid (zsrl_bench/launch/grids/) or a path to a grid YAML"
+
+
 @dataclass
-class GridConfig:
-    grid: str = "demo"  # a shipped grid (zsrl_bench/launch/grids/) or a path to a grid YAML
-    launcher: str = "local"  # local | slurm
-    workers: int | None = None  # local parallel runs; default: one per CPU core (GPU on cuda)
-    dry_run: bool = False  # print one `zsrl train ...` line per cell and exit
-    # cells whose run record holds another config: refuse | rerun (record moved aside) | keep
-    on_stale: str = "refuse"
-    # seconds between progress lines of the running cells (in place on a terminal); 0: none
-    progress_every: float = 30.0
-    slurm: dict[str, Any] = field(default_factory=dict)  # overrides: slurm.partition=gpu
-    results_root: str | None = None
-    data_root: str | None = None
+class LaunchOptions:
+    """How a grid's or a sweep's cells run (``zsrl grid`` and ``zsrl train -m``)."""
+
+    launcher: str = option("local", "local (worker processes here) | slurm (submitit)")
+    workers: int | None = option(None, "local parallel runs; default: one per CPU core (one per "
+                                       "GPU on cuda)")
+    dry_run: bool = option(False, "print one `zsrl train ...` line per cell and exit")
+    on_stale: str = option("refuse", "cells whose record holds another config: refuse | rerun "
+                                     "(record moved aside) | keep")
+    progress_every: float = option(30.0, "seconds between progress lines of running cells (in "
+                                         "place on a terminal); 0: none")
+
+
+@dataclass
+class GridConfig(LaunchOptions):
+    grid: str = option("demo", GRID_HELP)
+    slurm: dict[str, Any] = option(help="Slurm settings over the grid file's, e.g. "
+                                        "slurm.partition=gpu (`--cfg job` lists them)",
+                                   factory=dict)
+    results_root: str | None = results_root_option()
+    data_root: str | None = data_root_option()
+
+
+def grid_layer(composed: Any) -> dict[str, Any]:
+    """The grid file's Slurm settings: what ``slurm.<key>=`` overrides apply to."""
+    return {"slurm": to_dict(load_grid(composed.grid).slurm)}
 
 
 def _grid_cells(cfg: Any) -> tuple[GridSpec, list[Cell], list[str]]:
-    overrides = [f"slurm.{k}={v}" for k, v in getattr(cfg, "slurm", {}).items()]
-    spec = load_grid(cfg.grid, overrides)
+    spec = load_grid(cfg.grid, slurm=getattr(cfg, "slurm", {}))
     missing = unregistered(spec)
     return spec, cells(spec, cfg.results_root, getattr(cfg, "data_root", None)), missing
 
 
-def default_workers(spec: GridSpec) -> int:
-    if str(spec.train.get("device", "cpu")).startswith("cuda"):
+def default_workers(cells: list[Cell]) -> int:
+    """One worker per CPU core, or per GPU when the cells train on CUDA."""
+    if any(str(c.config.device).startswith("cuda") for c in cells):
         import torch
 
         return max(1, torch.cuda.device_count())
     return max(1, os.cpu_count() or 1)
 
 
+def check_launch_options(options: LaunchOptions) -> None:
+    check_counts(options, ("workers",))
+    if options.progress_every < 0:
+        raise UserError(f"progress_every={options.progress_every}: must be >= 0 (0: no progress)")
+    if options.launcher not in ("local", "slurm"):
+        raise UserError(f"unknown launcher {options.launcher!r}; known: local, slurm")
+    if options.on_stale not in ("refuse", "rerun", "keep"):
+        raise UserError(f"on_stale={options.on_stale!r}; known: refuse, rerun, keep")
+
+
+def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
+                 results_root_arg: str | None, errors_hint: str, kind: str = "grid") -> None:
+    """Run the cells with the chosen launcher: local workers (skipping finished cells, resuming
+    unfinished ones) or one submitit job array; a failed cell fails the command."""
+    if options.launcher == "local":
+        codes: dict[int, int] = {}
+        counts = launch_local(runnable, options.workers or default_workers(runnable), _say,
+                              options.on_stale, codes, options.progress_every,
+                              sys.stderr.isatty())
+        _say(f"{kind} {spec.name}: {counts}")
+        if counts["failed"]:
+            raise UserError(f"{counts['failed']} cell(s) failed ({failure_advice(codes)}); "
+                            f"{errors_hint}")
+    else:
+        launch_slurm(spec, runnable, results_root(results_root_arg), _say)
+
+
 def run_grid(cfg: GridConfig) -> None:
-    check_counts(cfg, ("workers",))
-    if cfg.progress_every < 0:
-        raise UserError(f"progress_every={cfg.progress_every}: must be >= 0 (0: no progress)")
+    check_launch_options(cfg)
     spec, all_cells, missing = _grid_cells(cfg)
     if cfg.dry_run:
         for cell in all_cells:
@@ -71,24 +113,14 @@ def run_grid(cfg: GridConfig) -> None:
             for dataset in spec.datasets:
                 _say(f"dataset local/{domain}/{dataset}: ensuring {spec.collect.episodes} episodes")
                 collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed)
-    if cfg.launcher == "local":
-        codes: dict[int, int] = {}
-        counts = launch_local(runnable, cfg.workers or default_workers(spec), _say,
-                              cfg.on_stale, codes, cfg.progress_every, sys.stderr.isatty())
-        _say(f"grid {spec.name}: {counts}")
-        if counts["failed"]:
-            raise UserError(f"{counts['failed']} cell(s) failed ({failure_advice(codes)}); "
-                            f"`zsrl status grid={cfg.grid}` shows each error")
-    elif cfg.launcher == "slurm":
-        launch_slurm(spec, runnable, results_root(cfg.results_root), _say)
-    else:
-        raise UserError(f"unknown launcher {cfg.launcher!r}; known: local, slurm")
+    launch_cells(spec, runnable, cfg, cfg.results_root,
+                 f"`zsrl status grid={cfg.grid}` shows each error")
 
 
 @dataclass
 class StatusConfig:
-    grid: str = "demo"
-    results_root: str | None = None
+    grid: str = option("demo", GRID_HELP)
+    results_root: str | None = results_root_option()
 
 
 def run_status(cfg: StatusConfig) -> None:
@@ -115,9 +147,9 @@ def run_status(cfg: StatusConfig) -> None:
 
 @dataclass
 class ReportConfig:
-    grid: str = "demo"
-    results_root: str | None = None
-    reps: int = 50_000  # bootstrap replications of the rliable CIs
+    grid: str = option("demo", GRID_HELP)
+    results_root: str | None = results_root_option()
+    reps: int = option(50_000, "bootstrap replications of the rliable CIs")
 
 
 def run_report(cfg: ReportConfig) -> None:

@@ -9,8 +9,8 @@ then each layer (a dict, or an OmegaConf node such as a loaded YAML file), then 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import MISSING, field, fields
 from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
@@ -23,6 +23,24 @@ T = TypeVar("T")
 
 class ConfigError(UserError):
     """A command-line override, config layer or config file is malformed, unknown or mistyped."""
+
+
+def option(default: Any = MISSING, help: str = "", *,
+           factory: Callable[[], Any] | None = None) -> Any:
+    """A dataclass field with one line of ``help`` (what ``zsrl <command> --help`` prints).
+
+    ``factory`` makes mutable defaults: ``tasks: list[str] = option(help="...", factory=list)``.
+    """
+    if not help:
+        raise ValueError("every option needs one line of help")
+    if factory is not None:
+        return field(default_factory=factory, metadata={"help": help})
+    return field(default=default, metadata={"help": help})
+
+
+def option_help(f: Any) -> str:
+    """The help line of a dataclass field (``""`` when it has none)."""
+    return str(f.metadata.get("help", ""))
 
 
 def split_overrides(args: Sequence[str]) -> list[str]:

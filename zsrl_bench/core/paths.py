@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
+
+from zsrl_bench.core.config import option
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -33,3 +36,13 @@ def results_root(explicit: str | os.PathLike | None = None) -> Path:
 def dataset_dir(root: Path, source: str, domain: str, dataset: str) -> Path:
     """``<root>/<source>/<domain>/<dataset>``: ``source`` is ``exorl`` or ``local``."""
     return root / source / domain / dataset
+
+
+def data_root_option() -> Any:
+    """The ``data_root`` option every command that reads datasets has."""
+    return option(None, "datasets folder; default: $ZSRL_DATA or <repo>/datasets")
+
+
+def results_root_option() -> Any:
+    """The ``results_root`` option every command that reads or writes runs has."""
+    return option(None, "results folder; default: $ZSRL_RESULTS or <repo>/results")

@@ -8,6 +8,7 @@ run directory (the trainer's default under ``results_root``), so reruns find the
 from __future__ import annotations
 
 import dataclasses
+import re
 import shlex
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -85,28 +86,52 @@ class Cell:
         return f"{self.method} {self.domain}/{self.dataset} {self.regime} seed {self.seed}"
 
     def argv(self) -> list[str]:
-        """``zsrl train`` options reproducing this cell (defaults omitted)."""
+        """``zsrl train`` overrides reproducing this cell (defaults omitted; ``agent.<key>=`` one
+        per method option), in Hydra's override grammar."""
         default = TrainConfig()
         out = []
         for f in fields(TrainConfig):
             value = getattr(self.config, f.name)
+            if f.name == "agent":
+                out += [f"agent.{k}={override_value(v)}" for k, v in value.items()]
+                continue
             always = f.name in ("algorithm", "domain", "dataset", "source", "seed")
             if always or value != getattr(default, f.name):
-                out.append(f"{f.name}={_format(value)}")
+                out.append(f"{f.name}={override_value(value)}")
         return out
 
     def command(self) -> str:
-        return "zsrl train " + " ".join(shlex.quote(a) for a in self.argv())
+        return "zsrl train " + " ".join(shell_word(a) for a in self.argv())
 
 
-def _format(value: Any) -> str:
+# strings Hydra's override grammar reads back unquoted as the same string
+_UNQUOTED = re.compile(r"[A-Za-z_/.][\w./:\-]*")
+
+
+def shell_word(arg: str) -> str:
+    """``arg`` quoted for a POSIX shell; an override with a single-quoted value reads as
+    ``"key='value'"``."""
+    if "'" in arg and not re.search(r'["$`\\!]', arg):
+        return f'"{arg}"'
+    return shlex.quote(arg)
+
+
+def override_value(value: Any) -> str:
+    """``value`` written so that Hydra's override parser reads it back as the same value."""
     if isinstance(value, bool):
         return str(value).lower()
-    if isinstance(value, list):
-        return "[" + ",".join(_format(v) for v in value) + "]"
+    if value is None:
+        return "null"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(override_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{" + ",".join(f"{k}:{_format(v)}" for k, v in value.items()) + "}"
-    return "null" if value is None else str(value)
+        return "{" + ",".join(f"{k}:{override_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, str):
+        reserved = value.lower() in ("true", "false", "null", "nan", "inf", "-inf")
+        if _UNQUOTED.fullmatch(value) and not reserved:
+            return value
+        return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    return str(value)
 
 
 def grid_path(name: str) -> Path:
@@ -121,14 +146,14 @@ def grid_path(name: str) -> Path:
     return path
 
 
-def load_grid(name: str, overrides: list[str] | None = None) -> GridSpec:
-    """Read and validate a grid file; ``overrides`` are dotlist edits (``slurm.gpus=2``)."""
+def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
+    """Read and validate a grid file; ``slurm`` replaces some of its Slurm settings."""
     path = grid_path(name)
     try:
         contents = OmegaConf.load(path)
     except Exception as err:  # a YAML syntax error (e.g. a duplicate key): name file and line
         raise ConfigError(f"{path}: {' '.join(str(err).split())}") from None
-    spec = build(GridSpec, contents, overrides=overrides or [], context=str(path))
+    spec = build(GridSpec, contents, {"slurm": dict(slurm or {})}, context=str(path))
     spec.name = spec.name or path.stem
     for key in ("methods", "domains", "datasets", "seeds"):
         if not getattr(spec, key):

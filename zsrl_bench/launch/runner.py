@@ -7,6 +7,7 @@ lock on its run directory, so two launches of one grid never train a cell twice.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch.grid import Cell, GridSpec
 from zsrl_bench.records.lock import RunLocked, is_locked
 from zsrl_bench.records.runs import RunRecord
+from zsrl_bench.training.config import TrainConfig
 
 EXIT_LOCKED = 3  # `zsrl train` exit code when another process holds the run's lock
 
@@ -264,18 +266,17 @@ class TrainJob:
     """A submitit job training one cell; on timeout or preemption it requeues itself and the
     trainer resumes from its latest checkpoint."""
 
-    def __init__(self, argv: list[str]):
-        self.argv = argv
+    def __init__(self, config: TrainConfig):
+        self.config = config
 
     def __call__(self) -> int:
         """Train the cell in this process (the trainer directly, no CLI); a failed run raises
         ``RunFailed`` so that the job is marked failed. Returns 0, or EXIT_LOCKED when another
         process holds the run's lock."""
-        from zsrl_bench.core.config import parse
-        from zsrl_bench.training.trainer import TrainConfig, run_train
+        from zsrl_bench.training.trainer import run_train
 
         try:
-            run_train(parse(TrainConfig, [*self.argv, "progress=false"]))
+            run_train(dataclasses.replace(self.config, progress=False))
         except RunLocked:
             return EXIT_LOCKED
         return 0
@@ -283,7 +284,7 @@ class TrainJob:
     def checkpoint(self) -> object:
         import submitit
 
-        return submitit.helpers.DelayedSubmission(TrainJob(self.argv))
+        return submitit.helpers.DelayedSubmission(TrainJob(self.config))
 
 
 def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
@@ -308,7 +309,7 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
         params["slurm_partition"] = spec.slurm.partition
     executor.update_parameters(**params)
     with executor.batch():
-        jobs = [executor.submit(TrainJob(cell.argv())) for cell in todo]
+        jobs = [executor.submit(TrainJob(cell.config)) for cell in todo]
     ids = [getattr(j, "job_id", "?") for j in jobs]
     say(f"submitted {len(jobs)} job(s) to {executor.cluster} (logs: {folder}); ids: "
         f"{', '.join(map(str, ids[:5]))}{' ...' if len(ids) > 5 else ''}")

@@ -66,20 +66,24 @@ def algorithm_config(cfg: TrainConfig) -> MethodConfig:
     BREEZE's per-domain tables, HILP's per-domain gamma), so every such choice is data that
     ``agent.<field>=`` can still override.
     """
-    config_cls = registry.get(cfg.algorithm).config_cls
-    presets = config_cls.PRESETS
-    if cfg.preset and cfg.preset not in presets:
-        raise UserError(f"unknown preset {cfg.preset!r} for {cfg.algorithm}; known: "
-                        f"{', '.join(presets) or 'none'}")
-    layers = [config_cls.for_run(cfg.domain, cfg.dataset, regime(cfg)),
-              presets[cfg.preset] if cfg.preset else {}, dict(cfg.agent)]
-    return build(config_cls, *layers, context=f"agent override for {cfg.algorithm}")
+    return registry.method_config(cfg.algorithm, cfg.domain, cfg.dataset, regime(cfg), cfg.preset,
+                                  cfg.agent)
+
+
+def agent_overrides(cfg: TrainConfig, algo_cfg: Any) -> dict[str, Any]:
+    """The fields of ``algo_cfg`` that differ from the run's defaults (field defaults, per-run
+    rows, preset): the canonical ``agent.*`` overrides, whichever way they were written."""
+    base = to_dict(registry.method_config(cfg.algorithm, cfg.domain, cfg.dataset, regime(cfg),
+                                          cfg.preset))
+    return {k: v for k, v in to_dict(algo_cfg).items() if base.get(k) != v}
 
 
 def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
     train = to_dict(cfg)
     for key in ("progress",):  # presentation only: not part of the experiment
         train.pop(key)
+    # an override equal to its default is no override: `agent.lr=<default>` is the same run
+    train["agent"] = agent_overrides(cfg, algo_cfg)
     return OmegaConf.to_yaml({"train": train, "algorithm": to_dict(algo_cfg)})
 
 

@@ -1,0 +1,55 @@
+"""Shell completion of ``zsrl``: command names, then each command's options through Hydra's
+completion logic (config keys, the ``algorithm`` group's options, file paths).
+
+``eval "$(zsrl --shell-completion install=bash)"`` installs it for bash (zsh: run
+``autoload -U bashcompinit && bashcompinit`` first); the shell calls
+``zsrl --shell-completion query=bash`` with the line in ``$COMP_LINE``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+BASH_SCRIPT = """_zsrl_complete() {
+    local choices
+    choices=$(COMP_LINE="$COMP_LINE" COMP_POINT="$COMP_POINT" zsrl --shell-completion query=bash \
+2>/dev/null)
+    COMPREPLY=($(compgen -o nospace -W "$choices" -- "${COMP_WORDS[COMP_CWORD]}"))
+}
+COMP_WORDBREAKS=${COMP_WORDBREAKS//=}
+complete -o nospace -o default -F _zsrl_complete zsrl
+"""
+
+
+def completions(line: str, commands: list[str]) -> list[str]:
+    """Completions of the last word of ``line`` (a whole ``zsrl ...`` command line)."""
+    from zsrl_bench.cli.schemas import SCHEMAS
+    from zsrl_bench.core.compose import complete
+
+    words = line.split()[1:]  # without `zsrl`
+    typing_first = not words or (len(words) == 1 and not line.endswith(" "))
+    if typing_first:
+        prefix = words[0] if words else ""
+        return [c for c in commands if c.startswith(prefix)]
+    if words[0] not in SCHEMAS:
+        return []
+    rest = line.split(None, 2)[2] if len(line.split(None, 2)) > 2 else ""
+    return complete(SCHEMAS[words[0]], rest)
+
+
+def shell_completion(args: list[str], commands: list[str]) -> int:
+    """``zsrl --shell-completion install=bash | uninstall=bash | query=bash``."""
+    arg = args[0] if args else ""
+    if arg == "install=bash":
+        print(BASH_SCRIPT, end="")
+    elif arg == "uninstall=bash":
+        print("complete -r zsrl")
+    elif arg == "query=bash":
+        print(" ".join(completions(os.environ.get("COMP_LINE", "zsrl "), commands)))
+    else:
+        print(f"zsrl: --shell-completion {arg!r}: use install=bash, uninstall=bash or query=bash "
+              f"(zsh: autoload -U bashcompinit && bashcompinit, then install=bash)",
+              file=sys.stderr)
+        return 2
+    return 0

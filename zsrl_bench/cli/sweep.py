@@ -1,0 +1,158 @@
+"""``zsrl train -m ...``: a Hydra sweep expanded into grid cells and run by the project's launcher.
+
+Hydra's sweep syntax (``algorithm=fb,vcfb seed=range(0,3) algorithm=glob(*fb)``) gives one
+override list per job; each job composes to one :class:`TrainConfig` and so to one grid cell,
+run as ``zsrl grid`` runs its cells: local workers or submitit, finished cells skipped,
+unfinished ones resumed, one lock per run, ``dry_run=true`` printing the commands. A sweep of
+methods x domains x datasets x seeds can be saved as a grid file (``save_grid=path.yaml``) for
+``zsrl status`` and ``zsrl report``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from zsrl_bench.cli.grid_commands import check_launch_options, launch_cells
+from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS, TrainCommand, train_config
+from zsrl_bench.core.atomic import atomic_open
+from zsrl_bench.core.compose import Sweep, compose, expand_sweep
+from zsrl_bench.core.config import ConfigError, to_dict
+from zsrl_bench.launch.grid import GRID_OWNED, Cell, GridSpec, cells, load_grid
+from zsrl_bench.training.config import TrainConfig, default_run_dir
+
+# keys the default run directory names: sweeping them needs no extra folder level
+IDENTITY_KEYS = frozenset({"algorithm", "domain", "dataset", "seed", "subsample", "source"})
+LOCATION_KEYS = frozenset({"run_dir", "results_root", "data_root"})
+PRESENTATION_KEYS = frozenset({"progress"})
+
+
+def _key(swept_key: str) -> str:
+    return swept_key.lstrip("+~")
+
+
+def sweep_commands(args: list[str]) -> tuple[Sweep, list[TrainCommand]]:
+    """The expanded sweep and every job's composed ``zsrl train`` config."""
+    schema = SCHEMAS["train"]
+    sweep = expand_sweep(schema, args)
+    launch_swept = sorted(k for k in map(_key, sweep.swept) if k.split(".")[0] in SWEEP_FIELDS)
+    if launch_swept:
+        raise ConfigError(f"{launch_swept[0]} is how the sweep runs, not a swept option: give it "
+                          f"one value")
+    return sweep, [compose(schema, job).config for job in sweep.jobs]
+
+
+def variant_name(swept: dict[str, list[str]], job: list[str]) -> str:
+    """The folder naming a job's values of swept keys that the run directory does not name
+    (e.g. ``agent.lr=0.0001``), as Hydra's ``override_dirname``; "" when there are none."""
+    extra = [_key(k) for k in swept if _key(k) not in IDENTITY_KEYS | LOCATION_KEYS]
+    chosen = {_key(o.split("=", 1)[0]): o.split("=", 1)[1] for o in job if "=" in o}
+    parts = [f"{k}={chosen[k]}" for k in extra if k in chosen]
+    return re.sub(r"[^\w.=,+\-]", "_", ",".join(parts))
+
+
+def sweep_cells(sweep: Sweep, commands: list[TrainCommand]) -> list[Cell]:
+    """One cell per job; a job whose swept values the run path does not name gets its own
+    folder level (``.../<algorithm>/<key=value>/seed_<seed>``) unless it sets ``run_dir``."""
+    out, seen = [], {}
+    for job, cmd in zip(sweep.jobs, commands, strict=True):
+        cfg = train_config(cmd)
+        variant = variant_name(sweep.swept, job)
+        if variant and not cfg.run_dir:
+            default = default_run_dir(cfg)
+            cfg = dataclasses.replace(cfg, run_dir=str(default.parent / variant / default.name))
+        cell = Cell(cfg.algorithm, cfg.domain, cfg.dataset, cfg.seed, cfg)
+        if cell.run_dir in seen:
+            raise ConfigError(f"jobs {seen[cell.run_dir]!r} and {' '.join(job)!r} would share the "
+                              f"run directory {cell.run_dir}; sweep run_dir too, or drop one")
+        seen[cell.run_dir] = " ".join(job)
+        out.append(cell)
+    return out
+
+
+def _unique(values: list[Any]) -> list[Any]:
+    return list(dict.fromkeys(values))
+
+
+def sweep_grid(name: str, sweep_cells_: list[Cell], slurm: Any) -> GridSpec:
+    """The grid file of a sweep, or a one-line error when the sweep is not a grid (a grid is
+    methods x domains x datasets x seeds sharing every other option)."""
+    configs = [c.config for c in sweep_cells_]
+    for key in ("source", "subsample"):
+        values = _unique([getattr(c, key) for c in configs])
+        if len(values) > 1:
+            raise ConfigError(f"save_grid: the sweep varies {key} ({values}); a grid file holds "
+                              f"one {key}: save one sweep per value")
+    default = to_dict(TrainConfig())
+    first = to_dict(configs[0])
+    train = {k: v for k, v in first.items() if k not in GRID_OWNED
+             and k not in PRESENTATION_KEYS and v != default[k]}
+    spec = GridSpec(name=name, methods=_unique([c.algorithm for c in configs]),
+                    domains=_unique([c.domain for c in configs]),
+                    datasets=_unique([c.dataset for c in configs]),
+                    seeds=_unique([c.seed for c in configs]), source=configs[0].source,
+                    subsample=configs[0].subsample, train=train, slurm=slurm)
+    expected = sorted(repr(dataclasses.replace(c, progress=True)) for c in configs)
+    rebuilt = sorted(repr(dataclasses.replace(c.config, progress=True)) for c in cells(spec))
+    if rebuilt != expected:
+        varied = sorted({k for c in configs for k, v in to_dict(c).items()
+                         if k not in GRID_OWNED and k not in PRESENTATION_KEYS
+                         and v != first[k]} | ({"run_dir"} if any(c.run_dir for c in configs)
+                                               else set()))
+        raise ConfigError(f"save_grid: the sweep is not methods x domains x datasets x seeds with "
+                          f"one value of every other option (it varies "
+                          f"{', '.join(varied) or 'the cell set'}); sweep only algorithm, domain, "
+                          f"dataset and seed to save it as a grid")
+    return spec
+
+
+def save_grid(path: Path, spec: GridSpec) -> None:
+    """Write the grid file atomically, then read it back as ``zsrl grid`` would."""
+    data = to_dict(spec)
+    data.pop("collect")
+    data.pop("method_train")
+    text = "# saved from a `zsrl train -m` sweep\n" + OmegaConf.to_yaml(data)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path, "w") as f:
+        f.write(text)
+    load_grid(str(path))
+
+
+def run_sweep(args: list[str], say: Any) -> None:
+    """``zsrl train -m ...``: expand, then launch (or print with ``dry_run=true``)."""
+    sweep, commands = sweep_commands(args)
+    options = commands[0]
+    check_launch_options(options)
+    all_cells = sweep_cells(sweep, commands)
+    name = Path(options.save_grid).stem if options.save_grid else "sweep"
+    spec = GridSpec(name=name, slurm=options.slurm)
+    if options.save_grid:
+        path = Path(options.save_grid)
+        if path.suffix not in (".yaml", ".yml"):
+            raise ConfigError(f"save_grid={options.save_grid}: give a path ending in .yaml")
+        spec = sweep_grid(name, all_cells, options.slurm)
+        save_grid(path, spec)
+        say(f"grid file {path}: `zsrl status grid={path}` and `zsrl report grid={path}` read it")
+    if options.dry_run:
+        for cell in all_cells:
+            print(cell.command())
+        return
+    say(f"sweep: {len(all_cells)} cell(s)")
+    hint = (f"`zsrl status grid={options.save_grid}` shows each error" if options.save_grid
+            else "each cell's train.log (in its run directory) has the error")
+    launch_cells(spec, all_cells, options, options.results_root, hint, kind="sweep")
+
+
+def show_sweep(args: list[str], say: Any) -> None:
+    """``zsrl train -m ... --cfg job``: each job's composed config, without running."""
+    from zsrl_bench.cli.schemas import show_config
+    from zsrl_bench.core.compose import Composed
+
+    sweep, commands = sweep_commands(args)
+    for index, (job, cmd) in enumerate(zip(sweep.jobs, commands, strict=True)):
+        print(f"# job {index}: {' '.join(job)}")
+        print(show_config("train", Composed(cmd, None)), end="")
