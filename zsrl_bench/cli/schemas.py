@@ -28,7 +28,7 @@ from zsrl_bench.training.config import EvalConfig, TrainConfig, regime
 
 
 @dataclass
-class TrainCommand(TrainConfig, LaunchOptions):
+class TrainCommand(LaunchOptions, TrainConfig):
     """``zsrl train``: one run's options, and (with ``-m``) how the sweep's cells run."""
 
     save_grid: str | None = option(None, "with -m: also write the sweep as a grid file (for zsrl "

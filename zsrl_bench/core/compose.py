@@ -284,6 +284,10 @@ class _Completer(CompletionPlugin):
     def provides() -> str:
         return "zsrl"
 
+    @staticmethod
+    def help(command: str) -> str:
+        return "zsrl --shell-completion install=bash"
+
     def query(self, config_name: str | None) -> None:
         raise NotImplementedError
 
