@@ -80,6 +80,14 @@ class DomainEnv:
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         return self._low + (a + 1.0) * 0.5 * (self._high - self._low)
 
+    def reseed(self, seed: int) -> None:
+        """Make the next ``reset`` start the episode of ``seed``, as a new env made with that
+        seed would: the task's RNG (composer: the environment's) is reseeded."""
+        random = getattr(self._env, "random_state", None)  # composer environments
+        if random is None:
+            random = self._env.task.random  # control.Environment: the task's RandomState
+        random.seed(seed)
+
     def reset(self) -> np.ndarray:
         time_step = self._env.reset()
         return flatten_observation(time_step.observation, self._obs_keys)

@@ -212,6 +212,10 @@ class KitchenDomainEnv(DomainEnv):
     def _observation(obs: dict[str, Any]) -> np.ndarray:
         return observation_from_minari(obs["observation"])
 
+    def reseed(self, seed: int) -> None:
+        """The next ``reset`` seeds the env with ``seed`` (as a new env's first reset does)."""
+        self._seed = seed
+
     def reset(self) -> np.ndarray:
         # The first reset seeds the env (its observation noise); later ones continue its RNG.
         obs, _ = self._env.reset(seed=self._seed)

@@ -1,7 +1,9 @@
 """Batched zero-shot evaluation: every task's episodes step together.
 
 At each env step one network call ``agent.act(obs [E, o], z [E, d])`` serves all E = tasks x
-episodes environments. Per-task score as the paper: IQM over episodes (trimmed mean, 25 %).
+episodes environments, stepped by :class:`~zsrl_bench.envs.batch.EnvBatch` (built once per run,
+reseeded per episode; MuJoCo stepped directly for walker and quadruped). Per-task score as the
+paper: IQM over episodes (trimmed mean, 25 %).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import torch
 from scipy.stats import trim_mean
 
 from zsrl_bench.agents.protocol import Agent
-from zsrl_bench.envs import make_env
+from zsrl_bench.envs.batch import EnvBatch
 
 
 def iqm(values: Sequence[float] | np.ndarray) -> float:
@@ -41,53 +43,68 @@ class TaskResult:
         return float(np.mean(self.returns))
 
 
-def make_eval_envs(domain: str, tasks: list[str], episodes: int, seed: int, step: int
-                   ) -> tuple[list, list[int]]:
-    """The E = tasks x episodes environments of one evaluation and each one's task index."""
-    envs, owners = [], []
-    for t, task in enumerate(tasks):
-        for e in range(episodes):
-            envs.append(make_env(domain, task, episode_seed(seed, step, t, e)))
-            owners.append(t)
-    return envs, owners
+def eval_layout(tasks: Sequence[str], episodes: int) -> list[int]:
+    """The task index of each of the E = tasks x episodes environments, task-major."""
+    return [t for t in range(len(tasks)) for _ in range(episodes)]
+
+
+def eval_seeds(tasks: Sequence[str], episodes: int, seed: int, step: int) -> list[int]:
+    """The episode seed of each environment of one evaluation (see :func:`episode_seed`)."""
+    return [episode_seed(seed, step, t, e) for t in range(len(tasks)) for e in range(episodes)]
+
+
+def make_eval_envs(domain: str, tasks: Sequence[str], episodes: int, lean: bool = True,
+                   workers: int | None = None) -> EnvBatch:
+    """The E = tasks x episodes environments of an evaluation, to be reused across evaluations
+    (each is reseeded at every reset); ``workers`` stepping threads (default: torch's CPU
+    threads, which a grid worker limits to its share of the cores)."""
+    owners = eval_layout(tasks, episodes)
+    return EnvBatch(domain, [tasks[t] for t in owners], lean=lean,
+                    workers=workers or torch.get_num_threads())
 
 
 def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,
              seed: int, step: int, device: torch.device | str = "cpu",
-             goal_by_task: dict[str, torch.Tensor] | None = None) -> list[TaskResult]:
+             goal_by_task: dict[str, torch.Tensor] | None = None,
+             envs: EnvBatch | None = None) -> list[TaskResult]:
     """Roll out ``episodes`` episodes of each task with the policy pi(., z_task), all at once.
 
     z_by_task: {task: z [d]}. goal_by_task: {task: goal observation [o]} of a goal domain; an
     agent whose ``goal_z_per_step`` is set (SF family: phi(g) - phi(s)) then gets z at every step.
+    ``envs``: environments from :func:`make_eval_envs` for these tasks and episodes (built here
+    when None); episodes are seeded by (seed, step, task, episode) either way.
     """
     tasks = list(z_by_task)
-    envs, owners = make_eval_envs(domain, tasks, episodes, seed, step)
+    owners = eval_layout(tasks, episodes)
+    if envs is None:
+        envs = make_eval_envs(domain, tasks, episodes)
+    elif envs.tasks != [tasks[t] for t in owners]:
+        raise ValueError("envs were made for other tasks or episodes than this evaluation")
     z = torch.stack([z_by_task[tasks[t]] for t in owners]).to(device)  # [E, d]
     goals = None
     if goal_by_task and agent.goal_z_per_step:
         goals = torch.stack([goal_by_task[tasks[t]] for t in owners]).to(device)  # [E, o]
-    returns = rollout(agent, envs, z, device, goals)
+    returns = rollout(agent, envs, eval_seeds(tasks, episodes, seed, step), z, device, goals)
     return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
             for t, task in enumerate(tasks)]
 
 
-def rollout(agent: Agent, envs: list, z: torch.Tensor, device: torch.device | str,
-            goals: torch.Tensor | None = None) -> np.ndarray:
-    """Step ``envs`` together until all are done, one ``agent.act`` call per step for every
-    active env; returns each env's return [E]. z [E, d]; with ``goals`` [E, o], z is recomputed
-    at each step by ``agent.infer_z_from_goal_at``.
+def rollout(agent: Agent, envs: EnvBatch, seeds: Sequence[int], z: torch.Tensor,
+            device: torch.device | str, goals: torch.Tensor | None = None) -> np.ndarray:
+    """Reset ``envs`` with ``seeds`` [E] and step them together until all are done, one
+    ``agent.act`` call per step for every active env; returns each env's return [E]. z [E, d];
+    with ``goals`` [E, o], z is recomputed at each step by ``agent.infer_z_from_goal_at``.
     """
     returns = np.zeros(len(envs))
-    obs = np.stack([env.reset() for env in envs])
+    obs = envs.reset(seeds)
     active = np.ones(len(envs), dtype=bool)
     while active.any():
         idx = np.flatnonzero(active)
         obs_now = torch.as_tensor(obs[idx], device=device)
         z_now = z[idx] if goals is None else agent.infer_z_from_goal_at(obs_now, goals[idx])
         actions = agent.act(obs_now, z_now).cpu().numpy()
-        for j, i in enumerate(idx):
-            next_obs, reward, done = envs[i].step(actions[j])
-            returns[i] += reward
-            obs[i] = next_obs
-            active[i] = not done
+        next_obs, rewards, done = envs.step(actions, idx)
+        returns[idx] += rewards
+        obs[idx] = next_obs
+        active[idx] = ~done
     return returns

@@ -29,6 +29,7 @@ from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
 from zsrl_bench.data.reward_set import reward_sets
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.envs import check_tasks, get_domain
+from zsrl_bench.envs.batch import EnvBatch
 from zsrl_bench.records.lock import RunLock
 from zsrl_bench.records.runs import (
     EVAL_COLUMNS,
@@ -45,7 +46,7 @@ from zsrl_bench.training.config import (
     regime,
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
-from zsrl_bench.training.evaluate import TaskResult, evaluate
+from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
 
 
 def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set: bool) -> None:
@@ -122,6 +123,7 @@ class Trainer:
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise UserError(f"device={cfg.device} but CUDA is not available; use device=cpu")
         self.spec = registry.get(cfg.algorithm)
+        self._eval_envs: EnvBatch | None = None
         self.domain = get_domain(cfg.domain)
         self.tasks = check_tasks(cfg.domain, cfg.tasks or self.domain.tasks_for(cfg.dataset))
         self.algo_cfg = algorithm_config(cfg)
@@ -187,8 +189,12 @@ class Trainer:
 
     def evaluate(self, step: int) -> list[TaskResult]:
         z_by_task = self.infer_z()
+        if self._eval_envs is None:  # built once per run, reseeded at every evaluation
+            self._eval_envs = make_eval_envs(self.cfg.domain, list(z_by_task),
+                                             self.cfg.eval_episodes)
         results = evaluate(self.agent, self.cfg.domain, z_by_task, self.cfg.eval_episodes,
-                           self.cfg.seed, step, self.device, goal_by_task=self.goals or None)
+                           self.cfg.seed, step, self.device, goal_by_task=self.goals or None,
+                           envs=self._eval_envs)
         rows = [{"step": step, "task": r.task, "episode": e, "return": value}
                 for r in results for e, value in enumerate(r.returns)]
         self.record.append_rows(self.record.eval_path, rows)

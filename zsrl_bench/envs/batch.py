@@ -1,0 +1,199 @@
+"""Evaluation environments stepped together: built once, reseeded per episode, a lean step path.
+
+:class:`EnvBatch` holds E environments of one domain (one per evaluation episode slot). Each
+``reset(seeds)`` reseeds every environment's task RNG and resets it through dm_control, so an
+episode depends only on its seed: a batch reused across evaluations gives the same episodes as
+fresh environments. For walker and quadruped, ``step`` skips dm_control's per-step Python
+(TimeStep, observation dicts, named indexing, flattening) and calls MuJoCo directly, in the
+order dm_control's ``Physics.step`` does (``mj_step2``, ``mj_step`` for the remaining substeps,
+``mj_step1``), then reads observations and reward inputs from MjData with index arrays computed
+once, and evaluates the domain's vectorised reward function for all environments at once. The
+results equal dm_control's (tests/test_env_batch.py). Jaco (composer observables, a physics
+rebuilt at each reset) and Kitchen (gymnasium) step through their environments' own ``step``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from zsrl_bench.envs.base import DomainEnv
+
+
+@dataclass(frozen=True)
+class Gather:
+    """Values picked from one MjData array: ``getattr(data, field).ravel()[index]``, then
+    ``transform`` (e.g. arcsinh) when given."""
+
+    field: str
+    index: np.ndarray
+    transform: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+def _flat(model_array_shape: tuple[int, ...], rows: Any, cols: Any) -> np.ndarray:
+    grid = np.zeros(model_array_shape, dtype=bool)
+    grid[rows, cols] = True
+    return np.flatnonzero(grid)
+
+
+def _sensor_index(model: mujoco.MjModel, sensor_ids: Sequence[int]) -> np.ndarray:
+    return np.concatenate([np.arange(model.sensor_adr[i], model.sensor_adr[i] + model.sensor_dim[i])
+                           for i in sensor_ids]).astype(np.int64)
+
+
+def _walker(model: mujoco.MjModel) -> tuple[list[Gather], list[Gather]]:
+    """dm_control walker: orientations (xmat xx, xz of every body but the world), torso height,
+    qvel; reward inputs as ``walker.reward_inputs``."""
+    torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    velocimeter = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "torso_subtreelinvel")
+    obs = [Gather("xmat", _flat((model.nbody, 9), slice(1, None), [0, 2])),
+           Gather("xpos", np.array([torso * 3 + 2])),
+           Gather("qvel", np.arange(model.nv))]
+    rewards = [Gather("xpos", np.array([torso * 3 + 2])), Gather("xmat", np.array([torso * 9 + 8])),
+               Gather("sensordata", np.array([model.sensor_adr[velocimeter]])),
+               Gather("subtree_angmom", np.array([torso * 3 + 1]))]
+    return obs, rewards
+
+
+def _quadruped(model: mujoco.MjModel) -> tuple[list[Gather], list[Gather]]:
+    """dm_control quadruped (``_common_observations``): egocentric state (hinge qpos, hinge qvel,
+    act), torso velocity, torso upright, IMU (gyro, accelerometer), arcsinh(force, torque)."""
+    hinges = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
+    torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    velocimeter = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "velocimeter")
+    types = model.sensor_type
+    imu = np.flatnonzero(np.isin(types, [mujoco.mjtSensor.mjSENS_GYRO,
+                                         mujoco.mjtSensor.mjSENS_ACCELEROMETER]))
+    force = np.flatnonzero(np.isin(types, [mujoco.mjtSensor.mjSENS_FORCE,
+                                           mujoco.mjtSensor.mjSENS_TORQUE]))
+    obs = [Gather("qpos", model.jnt_qposadr[hinges].astype(np.int64)),
+           Gather("qvel", model.jnt_dofadr[hinges].astype(np.int64)),
+           Gather("act", np.arange(model.na)),
+           Gather("sensordata", _sensor_index(model, [velocimeter])),
+           Gather("xmat", np.array([torso * 9 + 8])),
+           Gather("sensordata", _sensor_index(model, imu)),
+           Gather("sensordata", _sensor_index(model, force), np.arcsinh)]
+    rewards = [Gather("xmat", np.array([torso * 9 + 8])),
+               Gather("sensordata", np.array([model.sensor_adr[velocimeter]])),
+               Gather("subtree_com", np.array([torso * 3 + 2]))]
+    return obs, rewards
+
+
+# domains whose envs step through MuJoCo directly: {domain: model -> (obs, reward inputs)}
+LEAN_DOMAINS: dict[str, Callable[[mujoco.MjModel], tuple[list[Gather], list[Gather]]]] = {
+    "walker": _walker, "quadruped": _quadruped}
+
+
+def _read(data: Any, gathers: list[Gather]) -> np.ndarray:
+    parts = []
+    for g in gathers:
+        values = getattr(data, g.field).ravel()[g.index]
+        parts.append(g.transform(values) if g.transform is not None else values)
+    return np.concatenate(parts)
+
+
+class EnvBatch:
+    """E environments of one domain: ``tasks[i]`` is environment i's task.
+
+    ``reset(seeds [E])`` -> obs [E, o] float32; ``step(actions [k, a], index [k])`` steps the
+    environments ``index`` and returns (obs [k, o] float32, rewards [k] float64, done [k] bool).
+    ``workers`` threads step the lean path's environments in contiguous chunks: MuJoCo releases
+    the GIL, so the physics runs in parallel without processes or copies, and each environment's
+    result does not depend on the chunking (the same numbers with 1 or N workers).
+    """
+
+    def __init__(self, domain: str, tasks: Sequence[str], lean: bool = True, workers: int = 1):
+        from zsrl_bench.envs import get_domain, make_env
+
+        self.domain = get_domain(domain)
+        self.tasks = list(tasks)
+        self.envs: list[DomainEnv] = [make_env(domain, task, 0) for task in self.tasks]
+        self.lean = lean and domain in LEAN_DOMAINS
+        self._steps = np.zeros(len(self.envs), dtype=np.int64)
+        if workers < 1:
+            raise ValueError(f"workers={workers}: must be >= 1")
+        self.workers = workers
+        self._pool = ThreadPoolExecutor(workers) if self.lean and workers > 1 else None
+        if self.lean:
+            self._setup_lean(domain)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __len__(self) -> int:
+        return len(self.envs)
+
+    def _setup_lean(self, domain: str) -> None:
+        self._physics = [env.physics for env in self.envs]  # suite physics persist over resets
+        model = self._physics[0].model.ptr
+        self._obs_gathers, self._reward_gathers = LEAN_DOMAINS[domain](model)
+        self._substeps = [int(round(env._env.control_timestep() / p.model.opt.timestep))
+                          for env, p in zip(self.envs, self._physics, strict=True)]
+        self._rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        self._low, self._high = self.envs[0]._low, self.envs[0]._high
+        task_names = list(self.domain.spec.tasks)
+        self._task_index = np.array([task_names.index(t) for t in self.tasks])
+
+    def reset(self, seeds: Sequence[int]) -> np.ndarray:
+        """Reseed and reset every environment: obs [E, o] float32."""
+        if len(seeds) != len(self.envs):
+            raise ValueError(f"{len(seeds)} seeds for {len(self.envs)} environments")
+        self._steps[:] = 0
+        out = []
+        for env, seed in zip(self.envs, seeds, strict=True):
+            env.reseed(int(seed))
+            out.append(env.reset())
+        return np.stack(out)
+
+    def step(self, actions: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                     np.ndarray]:
+        """Step environments ``index`` [k] with ``actions`` [k, a] in [-1, 1]."""
+        if not self.lean:
+            results = [self.envs[i].step(a) for i, a in zip(index, actions, strict=True)]
+            obs, rewards, done = zip(*results, strict=True)
+            return np.stack(obs), np.asarray(rewards, dtype=np.float64), np.asarray(done)
+        scaled = self._low + (np.clip(actions.astype(np.float64), -1.0, 1.0) + 1.0) * 0.5 * (
+            self._high - self._low)
+        index = np.asarray(index)
+        if self._pool is None or len(index) < 2:
+            obs, inputs = self._step_chunk(scaled, index)
+        else:
+            bounds = np.linspace(0, len(index), min(self.workers, len(index)) + 1).astype(int)
+            chunks = list(self._pool.map(lambda ab: self._step_chunk(scaled[ab[0]:ab[1]],
+                                                                     index[ab[0]:ab[1]]),
+                                         zip(bounds[:-1], bounds[1:], strict=True)))
+            obs = np.concatenate([c[0] for c in chunks])
+            inputs = np.concatenate([c[1] for c in chunks])
+        by_task = self.domain.rewards_from_inputs(inputs)
+        table = np.stack([np.asarray(by_task[t], dtype=np.float64) for t in self.domain.spec.tasks])
+        rewards = table[self._task_index[index], np.arange(len(index))]
+        self._steps[index] += 1
+        done = self._steps[index] >= self.domain.spec.episode_length
+        return obs.astype(np.float32), rewards, done
+
+    def _step_chunk(self, scaled: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Physics of environments ``index`` with scaled controls [k, a]: (obs [k, o] float64,
+        reward inputs [k, r])."""
+        obs, inputs = [], []
+        for j, i in enumerate(index):
+            physics = self._physics[i]
+            model, data = physics.model.ptr, physics.data.ptr
+            np.copyto(data.ctrl, scaled[j])
+            n = self._substeps[i]
+            if self._rk4:  # dm_control's Physics.step for RK4: plain steps, then step1
+                mujoco.mj_step(model, data, n)
+            else:  # Euler: finish the step begun by the last mj_step1, like dm_control
+                mujoco.mj_step2(model, data)
+                if n > 1:
+                    mujoco.mj_step(model, data, n - 1)
+            mujoco.mj_step1(model, data)
+            obs.append(_read(data, self._obs_gathers))
+            inputs.append(_read(data, self._reward_gathers))
+        return np.stack(obs), np.stack(inputs)
