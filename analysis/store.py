@@ -283,12 +283,14 @@ def read_store(path: str | os.PathLike) -> pd.DataFrame:
     return df[RETURN_COLUMNS]
 
 
-def _flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"train.steps": 1000, "algorithm.z_dim": 50, ...}: nested keys joined by dots; lists
+    become tuples (hashable)."""
     flat: dict[str, Any] = {}
     for key, value in config.items():
         name = f"{prefix}{key}"
         if isinstance(value, Mapping) and value:
-            flat.update(_flatten(value, f"{name}."))
+            flat.update(flatten_config(value, f"{name}."))
         else:
             flat[name] = tuple(value) if isinstance(value, list) else value
     return flat
@@ -311,7 +313,7 @@ def check_poolable(runs_configs: Mapping[str, Mapping[str, Any]]) -> None:
     missing = object()
     groups: dict[tuple[str, ...], list[tuple[str, dict[str, Any]]]] = {}
     for run, config in runs_configs.items():
-        groups.setdefault(config_cell(config), []).append((str(run), _flatten(config)))
+        groups.setdefault(config_cell(config), []).append((str(run), flatten_config(config)))
     for cell, members in groups.items():
         first_run, first = members[0]
         for run, flat in members[1:]:

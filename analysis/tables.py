@@ -138,16 +138,19 @@ def table_frame(cells: pd.DataFrame, regime: str, protocol: str, per_task: bool 
     return sort_paper(sub, [*row, "method"])
 
 
-def _title(regime: str, protocol: str, per_task: bool) -> str:
+def table_title(regime: str, protocol: str, per_task: bool, data: str | None = None) -> str:
+    """The table's title: its paper layout, the data (``data``, default the paper's words for
+    the regime), what it scores and the protocol."""
     what = "per-task IQM" if per_task else "IQM domain scores"
     if regime in PAPER_TABLES:
-        number, appendix, data = PAPER_TABLES[regime]
+        number, appendix, paper_data = PAPER_TABLES[regime]
         layout = f"{appendix} layout" if per_task else f"{number} layout"
-        return f"{layout}, {data}: {what}, {PROTOCOL_TITLES[protocol]}"
-    return f"Regime {regime}: {what}, {PROTOCOL_TITLES[protocol]}"
+        return f"{layout}, {data or paper_data}: {what}, {PROTOCOL_TITLES[protocol]}"
+    return f"Regime {regime}{', ' + data if data else ''}: {what}, {PROTOCOL_TITLES[protocol]}"
 
 
-def _caption(frame: pd.DataFrame, protocol: str, per_task: bool) -> str:
+def table_caption(frame: pd.DataFrame, protocol: str, per_task: bool) -> str:
+    """The sentence under a table: score, step picked by the protocol, seeds, bold."""
     seeds = sorted(set(frame["n_seeds"])) if len(frame) else []
     seed_text = "/".join(map(str, seeds))
     steps = sorted(set(frame["step"])) if len(frame) else []
@@ -164,7 +167,8 @@ def _caption(frame: pd.DataFrame, protocol: str, per_task: bool) -> str:
         "best per row in bold."
 
 
-def _notes(frame: pd.DataFrame) -> list[str]:
+def table_notes(frame: pd.DataFrame) -> list[str]:
+    """One note per flagged (†) cell: its seeds, step and finished runs."""
     notes = []
     for _, r in frame[frame["flag"]].drop_duplicates(["dataset", "domain", "method"]).iterrows():
         finished = (f", {int(r['n_finished'])}/{int(r['n_runs'])} runs finished"
@@ -183,30 +187,44 @@ def _grid(frame: pd.DataFrame, per_task: bool, methods: Sequence[str] | None
     return _row_keys(frame, per_task), methods, by_key
 
 
+Row = tuple[list[str], list[pd.Series | None]]  # labels shown, one cell per method
+
+
+def layout(frame: pd.DataFrame, per_task: bool = False, methods: Sequence[str] | None = None
+           ) -> tuple[list[str], list[Row]]:
+    """A table in the paper's layout: the header, and per row its labels (blank where the row
+    above has the same) and one ``table_frame`` row per method (None: the cell has no runs)."""
+    keys, methods, cells = _grid(frame, per_task, methods)
+    head = ["Dataset", "Domain"] + (["Task"] if per_task else []) + [display_method(m)
+                                                                     for m in methods]
+    rows: list[Row] = []
+    previous: tuple[str, ...] = ()
+    for key in keys:
+        labels = [display(v, c) for v, c in zip(key, ["dataset", "domain", "task"], strict=False)]
+        shown = [lab if key[: i + 1] != previous[: i + 1] else "" for i, lab in enumerate(labels)]
+        previous = key
+        rows.append((shown, [cells.get((*key, m)) for m in methods]))
+    return head, rows
+
+
 def to_markdown(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool = False,
                 methods: Sequence[str] | None = None) -> str:
     """One table as Markdown (title, header, rows, caption, notes on flagged cells)."""
-    rows, methods, cells = _grid(frame, per_task, methods)
-    head = ["Dataset", "Domain"] + (["Task"] if per_task else []) + [display_method(m)
-                                                                     for m in methods]
-    lines = [f"### {_title(regime, protocol, per_task)}", "", "| " + " | ".join(head) + " |",
-             "|" + "|".join([":--"] * (len(head) - len(methods)) + ["--:"] * len(methods)) + "|"]
-    previous: tuple[str, ...] = ()
-    for row in rows:
-        labels = [display(v, c) for v, c in zip(row, ["dataset", "domain", "task"], strict=False)]
-        shown = [lab if row[: i + 1] != previous[: i + 1] else "" for i, lab in enumerate(labels)]
-        previous = row
+    head, rows = layout(frame, per_task, methods)
+    n_methods = len(head) - (3 if per_task else 2)
+    lines = [f"### {table_title(regime, protocol, per_task)}", "", "| " + " | ".join(head) + " |",
+             "|" + "|".join([":--"] * (len(head) - n_methods) + ["--:"] * n_methods) + "|"]
+    for shown, cells in rows:
         texts = []
-        for m in methods:
-            cell = cells.get((*row, m))
+        for cell in cells:
             if cell is None:
                 texts.append(MISSING)
                 continue
             text = f"**{cell['text']}**" if cell["best"] else cell["text"]
             texts.append(text + ("†" if cell["flag"] else ""))
         lines.append("| " + " | ".join(shown + texts) + " |")
-    lines += ["", _caption(frame, protocol, per_task)]
-    notes = _notes(frame)
+    lines += ["", table_caption(frame, protocol, per_task)]
+    notes = table_notes(frame)
     if notes:
         lines += ["", "† " + "; ".join(notes) + "."]
     return "\n".join(lines) + "\n"
@@ -227,8 +245,8 @@ def to_latex(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool = F
     head = ["Dataset", "Domain"] + (["Task"] if per_task else []) + [display_method(m)
                                                                      for m in methods]
     kind = "tasks" if per_task else "domains"
-    title = _tex_escape(_title(regime, protocol, per_task))
-    caption = _tex_escape(_caption(frame, protocol, per_task)).replace("±", r"$\pm$")
+    title = _tex_escape(table_title(regime, protocol, per_task))
+    caption = _tex_escape(table_caption(frame, protocol, per_task)).replace("±", r"$\pm$")
     lines = [r"\begin{table}[t]", r"\centering",
              rf"\caption{{\small \textbf{{{title}.}} {caption}}}",
              rf"\label{{tab:zsrl-{kind}-{regime}-{protocol}}}",
@@ -255,7 +273,7 @@ def to_latex(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool = F
             texts.append(text + (r"$^\dagger$" if cell["flag"] else ""))
         lines.append(" & ".join(shown + texts) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}"]
-    notes = _notes(frame)
+    notes = table_notes(frame)
     if notes:
         lines.append(r"\par\smallskip\footnotesize $^\dagger$ " + _tex_escape("; ".join(notes))
                      + ".")
