@@ -5,6 +5,7 @@
     tables   the paper's Tables 1/2 and appendix per-task tables (Markdown, LaTeX, CSV)
     figures  aggregate IQM, performance profiles, probability of improvement, learning curves,
              M/Q distributions (PNG and PDF)
+    html_page  report.html: all of it on one self-contained page (inline CSS, base64 figures)
     report   ``build_report``: all of the above under <results_root>/reports/<grid>/
 
 ``from analysis import build_report`` imports the report lazily (matplotlib only when used).

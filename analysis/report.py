@@ -1,5 +1,6 @@
 """``build_report``: the store, tables, rliable aggregates and figures of one grid, indexed by
-``report.md`` under ``<results_root>/reports/<grid>/``.
+``report.md`` under ``<results_root>/reports/<grid>/``, and all of it on one self-contained page,
+``report.html`` (analysis/html_page.py).
 
 Which runs count: every run found (or every run of ``cells``), using every evaluation it has
 written, so a report mid-grid shows partial curves; tables flag cells with fewer seeds or with
@@ -18,7 +19,7 @@ from typing import Any
 
 import pandas as pd
 
-from analysis import figures, scores, tables
+from analysis import figures, html_page, scores, tables
 from analysis.scores import PROTOCOLS
 from analysis.store import (
     RUN_KEY,
@@ -66,8 +67,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     rliable's examples) those of performance profiles and probability of improvement; seed fixes
     every bootstrap. max_returns: {domain: max return} for normalising (default: episode
     length, i.e. 1000 walker/quadruped, 250 jaco).
-    Returns {"out_dir", "report", "files", "runs", "cells", "curves", "aggregates",
-    "profiles", "poi", "matrices", "figures", "missing", "timings"}.
+    Returns {"out_dir", "report" (report.md), "html" (report.html), "files", "runs", "cells",
+    "curves", "aggregates", "profiles", "poi", "matrices", "figures", "missing", "timings"}.
     """
     log = _Progress(progress)
     root = Path(results_root)
@@ -177,10 +178,23 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
                                   aggregates, matrices, drawn, regimes, methods, reps,
                                   curve_reps, seed, include_failed))
     files.append(report)
+    tick = time.perf_counter()
+    page = html_page.write_html(html_page.Page(
+        grid=grid_name, out=out, runs=used, n_found=len(runs),
+        configs={run: store.configs[run] for run in used["run"].astype(str)}, cells=cell_table,
+        aggregates=aggregates, figures=list(drawn),
+        csvs=[p for p in files if p.parent == out / "tables" and p.suffix == ".csv"],
+        regimes=regimes, methods=methods, episodes=sorted(set(task_scores["episodes"])),
+        max_returns={d: (max_returns or {}).get(d) or scores.max_return(d)
+                     for d in tables.ordered(used["domain"].astype(str), "domain")},
+        reps=reps, curve_reps=curve_reps, seed=seed))
+    files.append(page)
+    timings["html"] = time.perf_counter() - tick
     _remove_stale(out, files)
     timings["total"] = time.perf_counter() - log.start
-    log(f"report: {report}")
-    return {"out_dir": out, "report": report, "files": sorted(set(files)), "runs": runs,
+    log(f"report: {report}, {page}")
+    return {"out_dir": out, "report": report, "html": page, "files": sorted(set(files)),
+            "runs": runs,
             "cells": cell_table, "curves": curves, "aggregates": aggregates,
             "profiles": profiles, "poi": poi, "matrices": matrices, "figures": drawn,
             "missing": missing, "timings": timings}

@@ -165,3 +165,4 @@ def run_report(cfg: ReportConfig) -> None:
               for c in all_cells if c not in stale}
     out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps)
     print(f"report of grid {spec.name}: {out.get('out_dir', '')}")
+    print(f"one-page report: {out.get('html', '')}")
