@@ -100,7 +100,10 @@ def peak_memory_mib(device: torch.device) -> tuple[float, str]:
 
 def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
               device: torch.device) -> dict[str, Any]:
-    from zsrl_bench.training.evaluate import evaluate, make_eval_envs, rollout
+    """Batched evaluation (environments built, then stepped together) and the references' way
+    (one dm_control environment at a time); ``benchmarks/eval_speed.py`` has the full split."""
+    from zsrl_bench.envs.batch import EnvBatch
+    from zsrl_bench.training.evaluate import eval_layout, eval_seeds, evaluate, rollout
 
     tasks = list(get_domain(DOMAIN).spec.tasks)
     g = torch.Generator().manual_seed(seed)
@@ -111,9 +114,10 @@ def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
     _sync(device)
     out["batched_s"] = round(time.perf_counter() - began, 2)
     began = time.perf_counter()  # the references' way: one env, one act call per step
-    envs, owners = make_eval_envs(DOMAIN, tasks, episodes, seed, 0)
-    for env, owner in zip(envs, owners, strict=True):
-        rollout(agent, [env], z_by_task[tasks[owner]][None], device)
+    owners = eval_layout(tasks, episodes)
+    for owner, episode_seed in zip(owners, eval_seeds(tasks, episodes, seed, 0), strict=True):
+        single = EnvBatch(DOMAIN, [tasks[owner]], lean=False)
+        rollout(agent, single, [episode_seed], z_by_task[tasks[owner]][None], device)
     _sync(device)
     out["one_at_a_time_s"] = round(time.perf_counter() - began, 2)
     out["speedup"] = round(out["one_at_a_time_s"] / max(out["batched_s"], 1e-9), 2)

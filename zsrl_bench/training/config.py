@@ -44,6 +44,9 @@ class TrainConfig:
     data_root: str | None = data_root_option()
     results_root: str | None = results_root_option()
     progress: bool = option(True, "show a progress bar on stderr")
+    eval_workers: int | None = option(None, "threads stepping the evaluation's environments "
+                                            "(same returns for any N); default: torch's CPU "
+                                            "threads")
 
 
 def regime(cfg: TrainConfig) -> str:
@@ -63,11 +66,13 @@ class EvalConfig:
     tasks: list[str] = option(help="evaluation tasks; default: the run's", factory=list)
     device: str | None = option(None, "cpu | cuda | cuda:N; default: the run's")
     data_root: str | None = option(None, "datasets folder; default: the run's")
+    eval_workers: int | None = option(None, "threads stepping the environments; default: "
+                                            "torch's CPU threads")
 
 
 # options that count something: each must be >= 1 (None allowed where the field is optional)
 COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size",
-          "checkpoint_every", "subsample", "max_episodes")
+          "checkpoint_every", "subsample", "max_episodes", "eval_workers")
 
 
 def check_train_config(cfg: TrainConfig) -> None:

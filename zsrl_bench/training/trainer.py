@@ -22,7 +22,7 @@ from tqdm import tqdm
 from zsrl_bench.agents import registry
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 from zsrl_bench.core.atomic import atomic_open, write_json
-from zsrl_bench.core.config import ConfigError, build, to_dict
+from zsrl_bench.core.config import ConfigError, build, check_counts, to_dict
 from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.core.paths import data_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
@@ -81,7 +81,7 @@ def agent_overrides(cfg: TrainConfig, algo_cfg: Any) -> dict[str, Any]:
 
 def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
     train = to_dict(cfg)
-    for key in ("progress",):  # presentation only: not part of the experiment
+    for key in ("progress", "eval_workers"):  # how it runs, not what it computes
         train.pop(key)
     # an override equal to its default is no override: `agent.lr=<default>` is the same run
     train["agent"] = agent_overrides(cfg, algo_cfg)
@@ -191,7 +191,8 @@ class Trainer:
         z_by_task = self.infer_z()
         if self._eval_envs is None:  # built once per run, reseeded at every evaluation
             self._eval_envs = make_eval_envs(self.cfg.domain, list(z_by_task),
-                                             self.cfg.eval_episodes)
+                                             self.cfg.eval_episodes,
+                                             workers=self.cfg.eval_workers)
         results = evaluate(self.agent, self.cfg.domain, z_by_task, self.cfg.eval_episodes,
                            self.cfg.seed, step, self.device, goal_by_task=self.goals or None,
                            envs=self._eval_envs)
@@ -341,6 +342,7 @@ def run_train(cfg: TrainConfig) -> None:
 
 def run_eval(cfg: EvalConfig) -> None:
     """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
+    check_counts(cfg, ("eval_episodes", "eval_workers"))
     record = RunRecord(cfg.run_dir)
     if not cfg.run_dir or not record.checkpoint_path.is_file():
         raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
@@ -357,8 +359,11 @@ def run_eval(cfg: EvalConfig) -> None:
     trainer.setup()
     step = trainer._load_checkpoint()
     z_by_task = trainer.infer_z()
+    envs = make_eval_envs(train_cfg.domain, list(z_by_task), train_cfg.eval_episodes,
+                          workers=cfg.eval_workers)
     results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
-                       train_cfg.seed, step, trainer.device, goal_by_task=trainer.goals or None)
+                       train_cfg.seed, step, trainer.device, goal_by_task=trainer.goals or None,
+                       envs=envs)
     rows = [{"step": step, "task": r.task, "episode": e, "return": v}
             for r in results for e, v in enumerate(r.returns)]
     out = record.path / "reeval" / f"step_{step}.csv"
