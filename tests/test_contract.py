@@ -31,7 +31,7 @@ from zsrl_bench.agents import registry
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 
 pytestmark = pytest.mark.usefixtures("one_thread")
-METHODS = registry.names()
+METHODS = registry.learning_names()  # the floor (uniform) learns nothing: tests/test_uniform.py
 
 
 def tiny_agent(name: str, seed: int, stats: bool = True) -> Agent:

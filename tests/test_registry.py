@@ -38,16 +38,17 @@ def test_registering_a_name_twice_is_refused() -> None:
 
 
 def test_readme_example_method_trains_through_the_harness(tmp_path: Path) -> None:
-    block = re.search(r"```python\n(# algorithms/uniform.py\n.*?)```", README.read_text(), re.S)
+    block = re.search(r"```python\n(# algorithms/zero_action.py\n.*?)```", README.read_text(), re.S)
     assert block, "README lost its add-a-method example"
     namespace: dict = {}
     exec(compile(block.group(1), "README.md", "exec"), namespace)  # noqa: S102 - our own README
     try:
-        assert "uniform" in registry.names()
+        assert "zero_action" in registry.names()
         root = tmp_path / "data"
         collect("walker", "random", 1, root, seed=0)
-        cfg = TrainConfig(algorithm="uniform", domain="walker", dataset="random", source="local",
-                          steps=4, eval_every=4, eval_episodes=2, log_every=2, tasks=["stand"],
+        cfg = TrainConfig(algorithm="zero_action", domain="walker", dataset="random",
+                          source="local", steps=4, eval_every=4, eval_episodes=2, log_every=2,
+                          tasks=["stand"],
                           reward_set_size=100, progress=False, run_dir=str(tmp_path / "run"),
                           data_root=str(root))
         meta = Trainer(cfg).run()
@@ -55,4 +56,4 @@ def test_readme_example_method_trains_through_the_harness(tmp_path: Path) -> Non
         returns = (tmp_path / "run" / "eval.csv").read_text().splitlines()
         assert len(returns) == 1 + 2  # header + two episodes of stand
     finally:
-        registry._REGISTRY.pop("uniform", None)
+        registry._REGISTRY.pop("zero_action", None)

@@ -21,6 +21,7 @@ class AlgorithmSpec:
     config_cls: type
     agent_cls: type[Agent]
     description: str
+    floor: bool = False  # a baseline that learns nothing (uniform): no learning contract
 
 
 _REGISTRY: dict[str, AlgorithmSpec] = {}
@@ -29,8 +30,10 @@ _PLUGINS_LOADED = False
 A = TypeVar("A", bound=type)
 
 
-def register(name: str, config_cls: type, description: str = "") -> Callable[[A], A]:
-    """Class decorator: ``@register("fb", FBConfig, "Forward-backward")`` on an Agent subclass."""
+def register(name: str, config_cls: type, description: str = "", floor: bool = False
+             ) -> Callable[[A], A]:
+    """Class decorator: ``@register("fb", FBConfig, "Forward-backward")`` on an Agent subclass;
+    ``floor=True`` marks a baseline that learns nothing (e.g. uniform random actions)."""
 
     if not (isinstance(config_cls, type) and issubclass(config_cls, MethodConfig)):
         raise TypeError(f"algorithm {name!r}: its config {config_cls!r} must be a dataclass "
@@ -43,7 +46,7 @@ def register(name: str, config_cls: type, description: str = "") -> Callable[[A]
         if name in _REGISTRY and _REGISTRY[name].agent_cls is not agent_cls:
             raise ValueError(f"algorithm {name!r} is registered twice "
                              f"({_REGISTRY[name].agent_cls.__module__} and {agent_cls.__module__})")
-        _REGISTRY[name] = AlgorithmSpec(name, config_cls, agent_cls, description)
+        _REGISTRY[name] = AlgorithmSpec(name, config_cls, agent_cls, description, floor)
         return agent_cls
 
     return wrap
@@ -72,6 +75,11 @@ def names() -> list[str]:
     """Sorted names of every registered algorithm."""
     load_plugins()
     return sorted(_REGISTRY)
+
+
+def learning_names() -> list[str]:
+    """Sorted names of the registered methods that learn (every name but the floors)."""
+    return [n for n in names() if not _REGISTRY[n].floor]
 
 
 def get(name: str) -> AlgorithmSpec:

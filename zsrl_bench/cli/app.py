@@ -44,7 +44,7 @@ def _list_algorithms(_: Any) -> None:
 
     for name in registry.names():
         spec = registry.get(name)
-        print(f"{name:<10s} {spec.description}")
+        print(f"{name:<10s} {spec.description}{' [floor: learns nothing]' if spec.floor else ''}")
 
 
 def run_train(cmd: Any) -> None:
