@@ -184,6 +184,8 @@ def plot_learning_curves(curves: pd.DataFrame, regime: str, domain: str, stem: s
             ax.fill_between(line["step"], line["mean"] - std, line["mean"] + std,
                             color=colors[m], alpha=0.18, lw=0)
         ax.set_title(display(dataset, "dataset"), fontsize=10)
+        ax.set_xlim(left=0)  # both axes from 0: a curve's height and progress read honestly
+        ax.set_ylim(bottom=0)
         ax.set_xlabel("updates")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
         ax.grid(alpha=0.3)

@@ -149,6 +149,18 @@ def table_title(regime: str, protocol: str, per_task: bool, data: str | None = N
     return f"Regime {regime}{', ' + data if data else ''}: {what}, {PROTOCOL_TITLES[protocol]}"
 
 
+def frame_data(frame: pd.DataFrame) -> str | None:
+    """What a table's data is when it is not the paper's (ExORL) datasets: e.g. ``local
+    datasets (random)``; None for ExORL data (the paper's words apply)."""
+    if "source" not in frame or not len(frame):
+        return None
+    sources = sorted({s for text in frame["source"].astype(str) for s in text.split(",")})
+    if sources == ["exorl"]:
+        return None
+    names = ", ".join(ordered(set(frame["dataset"].astype(str)), "dataset"))
+    return f"{'/'.join(sources)} datasets ({names}), not the paper's ExORL data"
+
+
 def table_caption(frame: pd.DataFrame, protocol: str, per_task: bool) -> str:
     """The sentence under a table: score, step picked by the protocol, seeds, bold."""
     seeds = sorted(set(frame["n_seeds"])) if len(frame) else []
@@ -212,7 +224,8 @@ def to_markdown(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool 
     """One table as Markdown (title, header, rows, caption, notes on flagged cells)."""
     head, rows = layout(frame, per_task, methods)
     n_methods = len(head) - (3 if per_task else 2)
-    lines = [f"### {table_title(regime, protocol, per_task)}", "", "| " + " | ".join(head) + " |",
+    title = table_title(regime, protocol, per_task, frame_data(frame))
+    lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
              "|" + "|".join([":--"] * (len(head) - n_methods) + ["--:"] * n_methods) + "|"]
     for shown, cells in rows:
         texts = []
@@ -245,7 +258,7 @@ def to_latex(frame: pd.DataFrame, regime: str, protocol: str, per_task: bool = F
     head = ["Dataset", "Domain"] + (["Task"] if per_task else []) + [display_method(m)
                                                                      for m in methods]
     kind = "tasks" if per_task else "domains"
-    title = _tex_escape(table_title(regime, protocol, per_task))
+    title = _tex_escape(table_title(regime, protocol, per_task, frame_data(frame)))
     caption = _tex_escape(table_caption(frame, protocol, per_task)).replace("±", r"$\pm$")
     lines = [r"\begin{table}[t]", r"\centering",
              rf"\caption{{\small \textbf{{{title}.}} {caption}}}",

@@ -111,8 +111,11 @@ def run_grid(cfg: GridConfig) -> None:
         root = data_root(cfg.data_root)
         for domain in spec.domains:
             for dataset in spec.datasets:
-                _say(f"dataset local/{domain}/{dataset}: ensuring {spec.collect.episodes} episodes")
-                collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed)
+                _say(f"dataset local/{domain}/{dataset}: ensuring {spec.collect.episodes} episodes"
+                     + (f" (policy {dataset}, preset {spec.collect.preset})"
+                        if dataset != "random" else ""))
+                collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed,
+                        preset=spec.collect.preset if dataset != "random" else None)
     launch_cells(spec, runnable, cfg, cfg.results_root,
                  f"`zsrl status grid={cfg.grid}` shows each error")
 

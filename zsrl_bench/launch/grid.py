@@ -32,6 +32,7 @@ class CollectSpec:
 
     episodes: int = 0  # episodes per (domain, dataset); 0: collect nothing
     seed: int = 0  # collection seed
+    preset: str | None = None  # learning collectors' preset (cpu, tiny); None: URLB's settings
 
 
 @dataclass
