@@ -1,10 +1,11 @@
-"""Atomic file writes: write to a temporary name in the same folder, then rename."""
+"""Atomic writes: write to a temporary name in the same folder, then rename (files and folders)."""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -37,6 +38,26 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb", durable: bool = True
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """A temp folder beside ``path`` to fill; on success it is renamed to ``path``.
+
+    ``path`` must not exist or be an empty folder (a rename replaces an empty folder only). On
+    error the temp folder and everything in it is removed, so ``path`` never holds a partial
+    tree. The temp name starts with '.' so a listing of the parent's datasets skips it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    os.chmod(tmp, 0o777 & ~_UMASK)  # mkdtemp makes 0700 folders; give the usual permissions
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
