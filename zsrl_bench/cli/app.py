@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import zsrl_bench.cli.data_commands as commands
+from zsrl_bench.cli.download_command import DownloadConfig, run_download
 from zsrl_bench.cli.grid_commands import (
     GridConfig,
     ReportConfig,
@@ -29,9 +30,14 @@ from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_conf
 
 @dataclass(frozen=True)
 class Command:
+    """A command's config, what runs it, its one line of help and, with ``positional``, the
+    option that a bare first word sets (``zsrl download exorl`` = ``zsrl download source=exorl``).
+    """
+
     config_cls: type | None
     run: Callable[[Any], None]
     help: str
+    positional: str | None = None
 
 
 @dataclass
@@ -70,6 +76,8 @@ def run_eval(cfg: EvalConfig) -> None:
 
 
 COMMANDS: dict[str, Command] = {
+    "download": Command(DownloadConfig, run_download, "download ExORL zips or Minari datasets "
+                        "into the data root", positional="source"),
     "collect": Command(commands.CollectConfig, commands.run_collect,
                        "collect episodes in the ExORL format"),
     "relabel": Command(commands.RelabelConfig, commands.run_relabel,
@@ -121,6 +129,13 @@ def _split_flags(name: str, rest: list[str]) -> tuple[dict[str, Any], list[str]]
     return flags, overrides
 
 
+def _positional(cmd: Command, rest: list[str]) -> list[str]:
+    """A bare first word (no flag, no key=value, no +/~ override) as ``<positional>=word``."""
+    if cmd.positional and rest and "=" not in rest[0] and not rest[0].startswith(("-", "+", "~")):
+        return [f"{cmd.positional}={rest[0]}", *rest[1:]]
+    return rest
+
+
 def _run_command(name: str, cmd: Command, flags: dict[str, Any], overrides: list[str]) -> int:
     from zsrl_bench.cli.schemas import SCHEMAS
     from zsrl_bench.core.compose import compose
@@ -167,11 +182,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cmd = COMMANDS[name]
     try:
-        flags, overrides = _split_flags(name, rest)
+        flags, overrides = _split_flags(name, _positional(cmd, rest))
         if flags["help"]:
             from zsrl_bench.cli.help import command_help
 
-            print(command_help(name, cmd.config_cls, cmd.help))
+            print(command_help(name, cmd.config_cls, cmd.help, cmd.positional))
             return 0
         return _run_command(name, cmd, flags, overrides)
     except BrokenPipeError:  # e.g. `zsrl grid dry_run=true | head`
@@ -187,8 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"zsrl {name}: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"zsrl {name}: interrupted; rerun the same command to resume (a run continues from "
-              f"its last checkpoint)", file=sys.stderr)
+        resumes = ("a download continues from its partial file" if name == "download" else
+                   "a run continues from its last checkpoint")
+        print(f"zsrl {name}: interrupted; rerun the same command to resume ({resumes})",
+              file=sys.stderr)
         return 130
     except OSError as err:  # e.g. a full disk while collecting: say which file, not a traceback
         where = f" ({err.filename})" if err.filename else ""

@@ -14,6 +14,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from zsrl_bench.cli.data_commands import CollectConfig, DatasetSummaryConfig, RelabelConfig
+from zsrl_bench.cli.download_command import DownloadConfig
 from zsrl_bench.cli.grid_commands import (
     GridConfig,
     LaunchOptions,
@@ -69,6 +70,7 @@ def _policy_layer(first: Any) -> dict[str, Any]:
 
 
 SCHEMAS: dict[str, Schema] = {
+    "download": Schema("download", DownloadConfig),
     "collect": Schema("collect", CollectConfig, layer=_policy_layer, layer_keys=("agent",)),
     "relabel": Schema("relabel", RelabelConfig),
     "dataset-summary": Schema("dataset-summary", DatasetSummaryConfig),
