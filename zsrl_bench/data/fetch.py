@@ -120,6 +120,8 @@ def _open(url: str, start: int) -> http.client.HTTPResponse:
     except urllib.error.HTTPError:
         raise  # the caller reads its status (416 is not a failure when resuming)
     except urllib.error.URLError as err:
+        if url.startswith("file:"):  # a local mirror: no network involved
+            raise FetchError(f"cannot read {url} ({err.reason}); check the path") from None
         raise FetchError(f"cannot reach {url} ({err.reason}); check the network connection "
                          f"(or a proxy) and rerun") from None
     except (OSError, http.client.HTTPException) as err:  # e.g. a timeout before any answer
