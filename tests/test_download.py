@@ -379,3 +379,18 @@ def test_minari_network_failure_is_one_line(capsys, tmp_path, monkeypatch):
     assert str(tmp_path / "minari" / "D4RL" / "kitchen" / "partial-v2") in line
     line = error_line(capsys, "download", "minari", "dataset=kitchen")
     assert "is not a Minari dataset id" in line
+
+
+def test_the_source_word_completes_and_the_data_layer_needs_no_torch() -> None:
+    import subprocess
+    import sys
+
+    from zsrl_bench.cli.app import COMMANDS
+    from zsrl_bench.cli.completion import completions
+
+    assert completions("zsrl download exorl dom", list(COMMANDS)) == ["domain="]
+    assert "base_url=" in completions("zsrl download exorl ", list(COMMANDS))
+    code = "import sys, zsrl_bench.data.download; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "False"

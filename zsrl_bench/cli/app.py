@@ -30,14 +30,9 @@ from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_conf
 
 @dataclass(frozen=True)
 class Command:
-    """A command's config, what runs it, its one line of help and, with ``positional``, the
-    option that a bare first word sets (``zsrl download exorl`` = ``zsrl download source=exorl``).
-    """
-
     config_cls: type | None
     run: Callable[[Any], None]
     help: str
-    positional: str | None = None
 
 
 @dataclass
@@ -77,7 +72,7 @@ def run_eval(cfg: EvalConfig) -> None:
 
 COMMANDS: dict[str, Command] = {
     "download": Command(DownloadConfig, run_download, "download ExORL zips or Minari datasets "
-                        "into the data root", positional="source"),
+                        "into the data root"),
     "collect": Command(commands.CollectConfig, commands.run_collect,
                        "collect episodes in the ExORL format"),
     "relabel": Command(commands.RelabelConfig, commands.run_relabel,
@@ -129,13 +124,6 @@ def _split_flags(name: str, rest: list[str]) -> tuple[dict[str, Any], list[str]]
     return flags, overrides
 
 
-def _positional(cmd: Command, rest: list[str]) -> list[str]:
-    """A bare first word (no flag, no key=value, no +/~ override) as ``<positional>=word``."""
-    if cmd.positional and rest and "=" not in rest[0] and not rest[0].startswith(("-", "+", "~")):
-        return [f"{cmd.positional}={rest[0]}", *rest[1:]]
-    return rest
-
-
 def _run_command(name: str, cmd: Command, flags: dict[str, Any], overrides: list[str]) -> int:
     from zsrl_bench.cli.schemas import SCHEMAS
     from zsrl_bench.core.compose import compose
@@ -182,11 +170,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cmd = COMMANDS[name]
     try:
-        flags, overrides = _split_flags(name, _positional(cmd, rest))
+        if cmd.config_cls is not _NoConfig:  # a bare first word: zsrl download exorl ...
+            from zsrl_bench.cli.schemas import SCHEMAS
+            from zsrl_bench.core.compose import positional_args
+
+            rest = positional_args(SCHEMAS[name], rest)
+        flags, overrides = _split_flags(name, rest)
         if flags["help"]:
             from zsrl_bench.cli.help import command_help
 
-            print(command_help(name, cmd.config_cls, cmd.help, cmd.positional))
+            print(command_help(name, cmd.config_cls, cmd.help))
             return 0
         return _run_command(name, cmd, flags, overrides)
     except BrokenPipeError:  # e.g. `zsrl grid dry_run=true | head`

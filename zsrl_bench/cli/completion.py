@@ -25,7 +25,7 @@ complete -o nospace -o default -F _zsrl_complete zsrl
 def completions(line: str, commands: list[str]) -> list[str]:
     """Completions of the last word of ``line`` (a whole ``zsrl ...`` command line)."""
     from zsrl_bench.cli.schemas import SCHEMAS
-    from zsrl_bench.core.compose import complete
+    from zsrl_bench.core.compose import complete, positional_args
 
     words = line.split()[1:]  # without `zsrl`
     typing_first = not words or (len(words) == 1 and not line.endswith(" "))
@@ -35,7 +35,11 @@ def completions(line: str, commands: list[str]) -> list[str]:
     if words[0] not in SCHEMAS:
         return []
     rest = line.split(None, 2)[2] if len(line.split(None, 2)) > 2 else ""
-    return complete(SCHEMAS[words[0]], rest)
+    schema = SCHEMAS[words[0]]
+    head, _, tail = rest.partition(" ")
+    if tail or rest.endswith(" "):  # a finished bare first word (zsrl download exorl ...)
+        rest = " ".join([*positional_args(schema, [head]), tail])
+    return complete(schema, rest)
 
 
 def shell_completion(args: list[str], commands: list[str]) -> int:

@@ -33,17 +33,16 @@ def _lines(config_cls: type, names: list[str]) -> list[str]:
             for s, h in rows]
 
 
-def command_help(name: str, config_cls: type | None, summary: str,
-                 positional: str | None = None) -> str:
-    """The help page of ``zsrl <name>``; ``positional`` is the option a bare first word sets."""
+def command_help(name: str, config_cls: type | None, summary: str) -> str:
+    """The help page of ``zsrl <name>``."""
     from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS
 
     if name not in SCHEMAS:
         return f"usage: zsrl {name}\n\n{summary}; it takes no options."
     schema = SCHEMAS[name]
     flags = "[-m] [--cfg job]" if name == "train" else "[--cfg job]"
-    if positional:
-        flags = f"[<{positional}>] {flags}"
+    if schema.positional:
+        flags = f"[<{schema.positional}>] {flags}"
     out = [f"usage: zsrl {name} {flags} [key=value ...]", "", f"{summary}.", "",
            "options (default):"]
     all_names = [f.name for f in fields(schema.config_cls)]

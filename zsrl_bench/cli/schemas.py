@@ -70,7 +70,7 @@ def _policy_layer(first: Any) -> dict[str, Any]:
 
 
 SCHEMAS: dict[str, Schema] = {
-    "download": Schema("download", DownloadConfig),
+    "download": Schema("download", DownloadConfig, positional="source"),
     "collect": Schema("collect", CollectConfig, layer=_policy_layer, layer_keys=("agent",)),
     "relabel": Schema("relabel", RelabelConfig),
     "dataset-summary": Schema("dataset-summary", DatasetSummaryConfig),

@@ -56,7 +56,8 @@ class Schema:
     messages; it may import plug-ins, so plain composition does not call it: a chosen option is
     checked by the command that uses it). ``layer(first)``: from the first composition's typed
     config, the values of the fields named in ``layer_keys`` that overrides apply to (e.g.
-    {"agent": {...every field of the method...}}).
+    {"agent": {...every field of the method...}}). ``positional``: the option that a bare first
+    word sets (``zsrl download exorl`` is ``zsrl download source=exorl``).
     """
 
     name: str
@@ -65,6 +66,7 @@ class Schema:
     options: Callable[[str], list[str]] = lambda group: []
     layer: Callable[[Any], dict[str, Any]] | None = None
     layer_keys: tuple[str, ...] = ()
+    positional: str | None = None
 
     @property
     def primary(self) -> str:
@@ -113,6 +115,14 @@ def _hydra() -> Iterator[None]:
     GlobalHydra.instance().clear()
     with initialize(version_base=None, config_path=None):
         yield
+
+
+def positional_args(schema: Schema, args: Sequence[str]) -> list[str]:
+    """``args`` with a bare first word (no flag, key=value, +/~ override) as ``positional=word``."""
+    first = args[0] if args else ""
+    if schema.positional and first and "=" not in first and not first.startswith(("-", "+", "~")):
+        return [f"{schema.positional}={first}", *args[1:]]
+    return list(args)
 
 
 def _root(override: Override) -> str:
