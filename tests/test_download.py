@@ -262,6 +262,21 @@ def test_not_enough_disk_fails_before_writing(capsys, server, tmp_path, monkeypa
     assert leftovers(tmp_path) == []  # not even a partial file
 
 
+def test_a_zip_that_cannot_be_unpacked_is_kept_and_not_downloaded_again(capsys, server, tmp_path,
+                                                                        monkeypatch):
+    usage, real = namedtuple("usage", "total used free"), shutil.disk_usage
+    answers = iter([10**12, 100])  # room for the download, not for the unpacked episodes
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(0, 0, next(answers)))
+    line = error_line(capsys, *exorl_args(server, tmp_path))
+    assert "not enough disk space" in line and "to unpack .rnd.zip" in line, line
+    assert "so a rerun downloads nothing" in line and leftovers(tmp_path) == [".rnd.zip"]
+    monkeypatch.setattr(shutil, "disk_usage", real)
+    requests = len(server.requests)
+    code, out, err = cli(capsys, *exorl_args(server, tmp_path))
+    assert code == 0 and "unpacked the zip an earlier run downloaded" in out, err
+    assert len(server.requests) == requests and leftovers(tmp_path) == ["rnd"]
+
+
 def test_a_full_disk_while_writing_keeps_the_partial_file(capsys, server, tmp_path, monkeypatch):
     def full(out, chunk):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -269,7 +284,7 @@ def test_a_full_disk_while_writing_keeps_the_partial_file(capsys, server, tmp_pa
     monkeypatch.setattr(fetch, "_write", full)
     line = error_line(capsys, *exorl_args(server, tmp_path))
     assert "no space left on the device while writing" in line and "free space" in line, line
-    assert not (tmp_path / "exorl" / "walker" / "rnd").exists()
+    assert leftovers(tmp_path) == [".rnd.zip.part"]  # kept for the resume; no dataset folder
 
 
 def test_ctrl_c_keeps_the_partial_file_for_a_resume(capsys, server, walker_zip, tmp_path,
