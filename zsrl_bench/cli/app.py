@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import zsrl_bench.cli.data_commands as commands
+from zsrl_bench.cli.download_command import DownloadConfig, run_download
 from zsrl_bench.cli.grid_commands import (
     GridConfig,
     ReportConfig,
@@ -70,6 +71,8 @@ def run_eval(cfg: EvalConfig) -> None:
 
 
 COMMANDS: dict[str, Command] = {
+    "download": Command(DownloadConfig, run_download, "download ExORL zips or Minari datasets "
+                        "into the data root"),
     "collect": Command(commands.CollectConfig, commands.run_collect,
                        "collect episodes in the ExORL format"),
     "relabel": Command(commands.RelabelConfig, commands.run_relabel,
@@ -167,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cmd = COMMANDS[name]
     try:
+        if cmd.config_cls is not _NoConfig:  # a bare first word: zsrl download exorl ...
+            from zsrl_bench.cli.schemas import SCHEMAS
+            from zsrl_bench.core.compose import positional_args
+
+            rest = positional_args(SCHEMAS[name], rest)
         flags, overrides = _split_flags(name, rest)
         if flags["help"]:
             from zsrl_bench.cli.help import command_help
@@ -187,8 +195,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"zsrl {name}: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"zsrl {name}: interrupted; rerun the same command to resume (a run continues from "
-              f"its last checkpoint)", file=sys.stderr)
+        resumes = ("a download continues from its partial file" if name == "download" else
+                   "a run continues from its last checkpoint")
+        print(f"zsrl {name}: interrupted; rerun the same command to resume ({resumes})",
+              file=sys.stderr)
         return 130
     except OSError as err:  # e.g. a full disk while collecting: say which file, not a traceback
         where = f" ({err.filename})" if err.filename else ""

@@ -41,6 +41,8 @@ def command_help(name: str, config_cls: type | None, summary: str) -> str:
         return f"usage: zsrl {name}\n\n{summary}; it takes no options."
     schema = SCHEMAS[name]
     flags = "[-m] [--cfg job]" if name == "train" else "[--cfg job]"
+    if schema.positional:
+        flags = f"[<{schema.positional}>] {flags}"
     out = [f"usage: zsrl {name} {flags} [key=value ...]", "", f"{summary}.", "",
            "options (default):"]
     all_names = [f.name for f in fields(schema.config_cls)]
