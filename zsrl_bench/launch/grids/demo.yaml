@@ -1,18 +1,32 @@
-# The laptop demo: a small local random-policy walker dataset, small networks (preset=demo),
-# two seeds. `make demo` runs it through the launcher and the report.
+# The laptop demo (`make demo`): six methods and the uniform-random floor on one small local walker
+# dataset (20 episodes of URLB's RND collector, preset cpu), two seeds. Small networks (preset
+# tiny, batch 256) and a few thousand updates, with larger learning rates where the paper's
+# would learn too little in that budget: NOT the paper's settings (1M updates at batch 512 with
+# the paper's networks). Budgets are set per method by its update speed so that every run takes
+# about 1.5 minutes on one core (README: the measured time and margins over the floor).
 name: demo
-methods: [fb]
+methods: [uniform, fb, vcfb, mcfb, sf_lap, hilp, breeze]
 domains: [walker]
-datasets: [random]
+datasets: [rnd]
 seeds: [0, 1]
 source: local
 collect:
   episodes: 20
   seed: 0
+  preset: cpu
 train:
-  steps: 8000
-  eval_every: 2000
-  eval_episodes: 5
-  log_every: 250
-  preset: demo
+  steps: 9000
+  eval_every: 3000
+  eval_episodes: 10
+  log_every: 500
+  preset: tiny
   device: cpu
+method_train:
+  fb: {agent: {batch_size: 256, lr_f: 0.001, lr_b: 0.001, lr_actor: 0.001}}
+  vcfb: {steps: 7500, eval_every: 2500,
+         agent: {batch_size: 256, lr_f: 0.001, lr_b: 0.001, lr_actor: 0.0003}}
+  mcfb: {steps: 4500, eval_every: 1500,
+         agent: {batch_size: 256, lr_f: 0.001, lr_b: 0.001, lr_actor: 0.0003}}
+  sf_lap: {agent: {batch_size: 256, lr_psi: 0.0003, lr_actor: 0.0003}}
+  hilp: {steps: 7500, eval_every: 2500, agent: {batch_size: 256, lr_psi: 0.001, lr_actor: 0.001}}
+  breeze: {steps: 2100, eval_every: 700, agent: {batch_size: 256}}
