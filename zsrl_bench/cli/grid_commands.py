@@ -115,7 +115,10 @@ def run_grid(cfg: GridConfig) -> None:
                      + (f" (policy {dataset}, preset {spec.collect.preset})"
                         if dataset != "random" else ""))
                 collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed,
-                        preset=spec.collect.preset if dataset != "random" else None)
+                        preset=spec.collect.preset if dataset != "random" else None,
+                        report=lambda r, name=f"{domain}/{dataset}": _say(
+                            f"collect {name}: episode {r.done}/{r.total} "
+                            f"({r.steps_per_second:,.0f} env steps/s)"))
     launch_cells(spec, runnable, cfg, cfg.results_root,
                  f"`zsrl status grid={cfg.grid}` shows each error")
 

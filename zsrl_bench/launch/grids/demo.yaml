@@ -1,6 +1,6 @@
 # The laptop demo (`make demo`): six methods and the uniform-random floor on one small local walker
 # dataset (20 episodes of URLB's RND collector, preset cpu), two seeds. Small networks (preset
-# tiny, batch 256) and a few thousand updates, with larger learning rates where the paper's
+# tiny with batch 256; SF-LAP preset demo) and a few thousand updates, with larger learning rates where the paper's
 # would learn too little in that budget: NOT the paper's settings (1M updates at batch 512 with
 # the paper's networks). Budgets are set per method by its update speed so that every run takes
 # about 1.5 minutes on one core (README: the measured time and margins over the floor).
@@ -27,6 +27,7 @@ method_train:
          agent: {batch_size: 256, lr_f: 0.001, lr_b: 0.001, lr_actor: 0.0003}}
   mcfb: {steps: 4500, eval_every: 1500,
          agent: {batch_size: 256, lr_f: 0.001, lr_b: 0.001, lr_actor: 0.0003}}
-  sf_lap: {agent: {batch_size: 256, lr_psi: 0.0003, lr_actor: 0.0003}}
+  # SF-LAP is unstable with the tiny nets at any learning rate tried: the demo nets, paper rates
+  sf_lap: {preset: demo, steps: 4000, eval_every: 1000}
   hilp: {steps: 7500, eval_every: 2500, agent: {batch_size: 256, lr_psi: 0.001, lr_actor: 0.001}}
   breeze: {steps: 2100, eval_every: 700, agent: {batch_size: 256}}
