@@ -9,16 +9,18 @@ method alike (0.1 % of a 1000-step episode); the same transitions then serve all
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from zsrl_bench.core.atomic import atomic_open, write_json
+from zsrl_bench.core.atomic import write_json
 from zsrl_bench.data.batch import Batch
-from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
+from zsrl_bench.data.exorl import DatasetError, episode_files, episode_rows, read_episode
 from zsrl_bench.envs import DomainSpec
 
 SUBSAMPLE_SEED = 42  # the paper's 100k subsample uses a fixed seed, independent of the run seed
@@ -84,37 +86,73 @@ def _check_finite(where: Path, episode: dict[str, np.ndarray]) -> None:
                                f"re-collect this episode")
 
 
-def _build_rows(files: list[Path], spec: DomainSpec) -> dict[str, np.ndarray]:
-    observations, actions, physics, lengths = [], [], [], []
-    for path in files:
-        episode = read_episode(path)
+Allocate = Callable[[str, tuple[int, ...], type], np.ndarray]
+
+
+def _fill_rows(files: list[Path], spec: DomainSpec, allocate: Allocate) -> dict[str, np.ndarray]:
+    """Stack every episode's rows into arrays from ``allocate(name, shape, dtype)``, one episode
+    at a time: the row counts come from the files' headers first, so nothing but the final
+    arrays and one episode is ever held (streamed into memory-mapped files for the cache)."""
+    lengths = [episode_rows(path) for path in files]
+    starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    first = read_episode(files[0])
+    widths = {"observations": (first["observation"].shape[1], np.float32),
+              "actions": (first["action"].shape[1], np.float32),
+              "physics": (first["physics"].shape[1], np.float64)}
+    arrays = {name: allocate(name, (int(starts[-1]), width), dtype)
+              for name, (width, dtype) in widths.items()}
+    for index, path in enumerate(files):
+        episode = first if index == 0 else read_episode(path)
         obs = episode["observation"]
         _check_widths(path, obs, episode["action"], spec)
         _check_finite(path, episode)
         if len(obs) < 3:
             raise DatasetError(f"{path}: only {len(obs)} rows; an episode needs at least 3")
-        observations.append(obs.astype(np.float32, copy=False))
-        actions.append(episode["action"].astype(np.float32, copy=False))
-        physics.append(episode["physics"].astype(np.float64, copy=False))
-        lengths.append(len(obs))
-    return {
-        "observations": np.concatenate(observations),
-        "actions": np.concatenate(actions),
-        "physics": np.concatenate(physics),
-        "episode_starts": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
-    }
+        if len(obs) != lengths[index] or episode["physics"].shape[1] != widths["physics"][0]:
+            raise DatasetError(f"{path}: {len(obs)} rows x {episode['physics'].shape[1]} physics "
+                               f"columns, but its header / the first episode say "
+                               f"{lengths[index]} x {widths['physics'][0]}; re-collect it")
+        rows = slice(starts[index], starts[index + 1])
+        arrays["observations"][rows] = obs
+        arrays["actions"][rows] = episode["action"]
+        arrays["physics"][rows] = episode["physics"]
+    arrays["episode_starts"] = starts
+    return arrays
 
 
-def _write_cache(cache: Path, arrays: dict[str, np.ndarray], files: list[Path]) -> None:
+def _build_rows(files: list[Path], spec: DomainSpec) -> dict[str, np.ndarray]:
+    return _fill_rows(files, spec, lambda name, shape, dtype: np.empty(shape, dtype))
+
+
+def _build_cache(cache: Path, files: list[Path], spec: DomainSpec) -> None:
+    """Stream the rows into ``cache/<name>.npy`` (temp files, renamed when complete), then the
+    manifest, written last: a cache without it is incomplete and is rebuilt."""
     # Drop stale caches of this dataset first: the key changed because the files did.
     if cache.parent.is_dir():
         for old in cache.parent.iterdir():
             if old.name != cache.name:
                 shutil.rmtree(old, ignore_errors=True)
-    for name, array in arrays.items():
-        with atomic_open(cache / f"{name}.npy") as handle:
-            np.save(handle, array)
-    # The manifest is written last: a cache without it is incomplete and is rebuilt.
+    cache.mkdir(parents=True, exist_ok=True)
+    temps: dict[str, Path] = {}
+
+    def allocate(name: str, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+        temps[name] = cache / f".{name}.npy.tmp"
+        return np.lib.format.open_memmap(temps[name], mode="w+", dtype=dtype, shape=shape)
+
+    try:
+        arrays = _fill_rows(files, spec, allocate)
+        for name, array in arrays.items():
+            if name in temps:
+                array.flush()
+            else:  # small arrays (episode starts) are written whole
+                temps[name] = cache / f".{name}.npy.tmp"
+                np.save(temps[name], array)
+        del arrays
+        for name, temp in temps.items():
+            os.replace(temp, cache / f"{name}.npy")
+    finally:
+        for temp in temps.values():
+            temp.unlink(missing_ok=True)
     write_json(cache / "manifest.json", {"files": [p.name for p in files]})
 
 
@@ -131,18 +169,18 @@ def load_raw(dataset_path: Path, spec: DomainSpec, max_episodes: int | None = No
             raise DatasetError(f"max_episodes={max_episodes}: must be at least 1")
         files = files[:max_episodes]
     cache = dataset_path / ".cache" / _cache_key(files)
-    if use_cache and (cache / "manifest.json").is_file():
-        # Copy-on-write: torch tensors may share these pages, and a write never reaches the cache.
-        arrays = {n: np.load(cache / f"{n}.npy", mmap_mode="c") for n in _ARRAYS}
-        # The cache is keyed by the files only: the same files read as another domain must fail.
-        _check_widths(dataset_path, arrays["observations"], arrays["actions"], spec)
-    else:
-        arrays = _build_rows(files, spec)
-        if use_cache:
-            try:
-                _write_cache(cache, arrays, files)
-            except OSError:
-                pass  # a read-only dataset folder still loads, just without a cache
+    if use_cache and not (cache / "manifest.json").is_file():
+        try:
+            _build_cache(cache, files, spec)
+        except OSError:  # e.g. a read-only dataset folder: it still loads, without a cache
+            use_cache = False
+    if not use_cache:
+        return RawDataset(files=files, **_build_rows(files, spec))
+    # Copy-on-write maps of the page cache: every process reading this dataset shares the same
+    # physical pages (one copy in memory for all workers), and a write never reaches the cache.
+    arrays = {n: np.load(cache / f"{n}.npy", mmap_mode="c") for n in _ARRAYS}
+    # The cache is keyed by the files only: the same files read as another domain must fail.
+    _check_widths(dataset_path, arrays["observations"], arrays["actions"], spec)
     return RawDataset(files=files, **arrays)
 
 

@@ -79,6 +79,21 @@ def read_episode(path: Path, keys: tuple[str, ...] = KEYS) -> dict[str, np.ndarr
     return episode
 
 
+def episode_rows(path: Path) -> int:
+    """The row count (T+1) of an episode file, read from its observation array's header only
+    (no decompression of the arrays); a damaged file falls back to :func:`read_episode`, whose
+    error names it."""
+    try:
+        with zipfile.ZipFile(path) as archive, archive.open("observation.npy") as member:
+            version = np.lib.format.read_magic(member)
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0)
+            shape = read_header(member)[0]
+        return int(shape[0])
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, KeyError):
+        return len(read_episode(path)["observation"])
+
+
 def write_episode(path: Path, episode: dict[str, np.ndarray]) -> None:
     """Write one episode with ``np.savez_compressed`` atomically (temp file, then rename)."""
     with atomic_open(path, "wb") as handle:
