@@ -39,9 +39,10 @@ def assert_raw_equal(a, b) -> None:
 # ----------------------------------------------------------------------------------------------
 # Cache.
 
-def test_second_load_is_memory_mapped_and_equal(walker_copy):
-    first = load_raw(walker_copy, WALKER)
-    assert not isinstance(first.observations, np.memmap)
+def test_loads_are_memory_mapped_and_equal(walker_copy):
+    first = load_raw(walker_copy, WALKER)  # builds the cache (streamed), then maps it
+    assert isinstance(first.observations, np.memmap)
+    assert not list(cache_dirs(walker_copy)[0].glob(".*.tmp"))  # no temp file left behind
     second = load_raw(walker_copy, WALKER)
     for name in ("observations", "actions", "physics", "episode_starts"):
         assert isinstance(getattr(second, name), np.memmap), name
@@ -72,7 +73,7 @@ def test_touching_an_episode_file_invalidates_the_cache(walker_copy):
     stat = path.stat()
     os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
     rebuilt = load_raw(walker_copy, WALKER)
-    assert not isinstance(rebuilt.observations, np.memmap)  # read from the files again
+    assert_raw_equal(rebuilt, load_raw(walker_copy, WALKER, use_cache=False))
     new_key = cache_dirs(walker_copy)
     assert len(new_key) == 1 and new_key != old_key  # the stale cache is gone
     assert isinstance(load_raw(walker_copy, WALKER).observations, np.memmap)
@@ -114,8 +115,7 @@ def test_cache_without_manifest_is_rebuilt(walker_copy):
     # A half-written cache: its arrays must not be trusted.
     np.save(cache / "observations.npy", np.zeros((3, 24), np.float32))
     rebuilt = load_raw(walker_copy, WALKER)
-    assert not isinstance(rebuilt.observations, np.memmap)
-    assert_raw_equal(rebuilt, expected)
+    assert_raw_equal(rebuilt, expected)  # not the half-written arrays
     assert (cache / "manifest.json").is_file()
     cached = load_raw(walker_copy, WALKER)
     assert isinstance(cached.observations, np.memmap)
@@ -248,3 +248,25 @@ def test_reward_sets_from_files_equal_computed_from_physics(walker_copy, tmp_pat
     # The stand reward of the next state is what the collector recorded for that transition.
     recorded = np.concatenate([read_episode(f)["reward"][:, 0] for f in dataset.raw.files])
     np.testing.assert_allclose(stored["stand"][1].numpy(), recorded[rows], atol=1e-6)
+
+
+def test_row_counts_come_from_headers(walker_copy):
+    from zsrl_bench.data.exorl import episode_rows
+
+    for path in episode_files(walker_copy):
+        assert episode_rows(path) == len(np.load(path)["observation"])
+
+
+def test_a_failed_cache_build_leaves_no_temp_file(walker_copy, monkeypatch):
+    import zsrl_bench.data.dataset as dataset_module
+
+    def broken(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(dataset_module.np.lib.format, "open_memmap", broken)
+    raw = load_raw(walker_copy, WALKER)  # falls back to reading into memory
+    assert not isinstance(raw.observations, np.memmap)
+    assert_raw_equal(raw, load_raw(walker_copy, WALKER, use_cache=False))
+    leftovers = list((walker_copy / ".cache").rglob("*")) if (walker_copy / ".cache").exists() \
+        else []
+    assert not [p for p in leftovers if p.name.endswith(".tmp") or p.name == "manifest.json"]

@@ -146,7 +146,8 @@ def _build_cache(cache: Path, files: list[Path], spec: DomainSpec) -> None:
                 array.flush()
             else:  # small arrays (episode starts) are written whole
                 temps[name] = cache / f".{name}.npy.tmp"
-                np.save(temps[name], array)
+                with temps[name].open("wb") as handle:  # a handle: np.save adds no suffix
+                    np.save(handle, array)
         del arrays
         for name, temp in temps.items():
             os.replace(temp, cache / f"{name}.npy")
