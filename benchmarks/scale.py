@@ -13,7 +13,9 @@ writing short), then measures, each in a fresh process:
   ``batches``);
 - ``one_worker`` / ``two_workers``: resident memory of processes that load the dataset as the
   trainer does (``OfflineDataset`` plus its statistics) and touch every row, alone and two at
-  once, split into private and shared pages (``/proc/<pid>/smaps_rollup``).
+  once, split into private and shared pages (``/proc/<pid>/smaps_rollup``); ``dataset_*`` is
+  the growth from loading (the interpreter's and torch's own pages left out), and peaks are
+  also given over the process's memory after its imports.
 Targets (checked in the JSON): cached load of 10M walker transitions <= 10 s; a batch of 512 <=
 1 ms; the second worker's private memory <= 20 % of the dataset's size; the cache build's peak
 <= 1.5 x the final arrays. Deletes what it wrote unless ``keep=true``.
@@ -92,9 +94,12 @@ def _memory_gib() -> dict[str, float]:
 def _load(path: str, domain: str, queue: Any) -> None:
     from zsrl_bench.data.dataset import load_raw
 
+    before = _memory_gib()["rss_gib"]  # the interpreter and its imports
     began = time.perf_counter()
     raw = load_raw(Path(path), get_domain(domain).spec)
-    queue.put({"s": time.perf_counter() - began, "peak_rss_gib": _peak_gib(),
+    seconds = time.perf_counter() - began
+    queue.put({"s": seconds, "peak_rss_gib": _peak_gib(),
+               "peak_over_imports_gib": _peak_gib() - before,
                "rows": int(raw.observations.shape[0])})
 
 
@@ -106,6 +111,7 @@ def _worker(path: str, domain: str, batches: int, ready: Any, go: Any, queue: An
     from zsrl_bench.data.dataset import OfflineDataset, load_raw
 
     torch.set_num_threads(1)
+    before = _memory_gib()
     dataset = OfflineDataset(load_raw(Path(path), get_domain(domain).spec))
     dataset.statistics()  # reads every usable row, as the trainer does once
     generator = torch.Generator().manual_seed(0)
@@ -117,7 +123,10 @@ def _worker(path: str, domain: str, batches: int, ready: Any, go: Any, queue: An
     sample_ms = (time.perf_counter() - began) / batches * 1e3
     ready.set()
     go.wait()  # every worker is loaded: now the shared pages are mapped by all of them
-    queue.put({"sample_512_ms": sample_ms, **_memory_gib(), "peak_rss_gib": _peak_gib()})
+    now = _memory_gib()
+    queue.put({"sample_512_ms": sample_ms, **now, "peak_rss_gib": _peak_gib(),
+               "dataset_private_gib": now["private_gib"] - before["private_gib"],
+               "dataset_shared_gib": now["shared_gib"] - before["shared_gib"]})
 
 
 def _run(target: Any, *args: Any) -> dict[str, Any]:
@@ -160,9 +169,9 @@ def measure(root: Path, domain: str, size: int, batches: int) -> dict[str, Any]:
     out["sample_512_ms"] = one["sample_512_ms"]
     out["one_worker"] = one
     out["two_workers"] = two
-    second_private = max(w["private_gib"] for w in two)
+    second_private = max(w["dataset_private_gib"] for w in two)
     out["targets"] = {
-        "cache_build_peak_le_1.5x_arrays": out["first_load"]["peak_rss_gib"]
+        "cache_build_peak_le_1.5x_arrays": out["first_load"]["peak_over_imports_gib"]
         <= 1.5 * out["arrays_gib"],
         "sample_512_le_1ms": out["sample_512_ms"] <= 1.0,
         "second_worker_private_le_20pct": second_private <= 0.2 * out["loaded_gib"],
