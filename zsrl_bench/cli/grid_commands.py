@@ -75,11 +75,39 @@ def check_launch_options(options: LaunchOptions) -> None:
         raise UserError(f"on_stale={options.on_stale!r}; known: refuse, rerun, keep")
 
 
+def memory_note(cells: list[Cell], options: LaunchOptions) -> str:
+    """The memory estimate line of a local launch (or why there is none yet)."""
+    from zsrl_bench.launch.memory import estimate
+
+    found = estimate(cells)
+    if found is None:
+        return "memory estimate: no dataset of the grid is on disk yet"
+    return found.describe(options.workers or default_workers(cells))
+
+
+def check_memory(cells: list[Cell], options: LaunchOptions) -> None:
+    """Refuse a default worker count that the machine's memory cannot hold (an explicit
+    ``workers=N`` is the user's call)."""
+    from zsrl_bench.launch.memory import estimate
+
+    found = estimate(cells)
+    if found is None or options.workers is not None:
+        return
+    workers = default_workers(cells)
+    if found.need_gib(workers) > found.available_gib:
+        fit = found.max_workers()
+        advice = (f"pass workers={fit} (what fits)" if fit >= 1 else
+                  "free memory (not even one worker fits)")
+        raise UserError(f"{found.describe(workers)}: more than this machine holds; {advice}, or "
+                        f"workers={workers} to start them anyway")
+
+
 def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
                  results_root_arg: str | None, errors_hint: str, kind: str = "grid") -> None:
     """Run the cells with the chosen launcher: local workers (skipping finished cells, resuming
     unfinished ones) or one submitit job array; a failed cell fails the command."""
     if options.launcher == "local":
+        check_memory(runnable, options)
         codes: dict[int, int] = {}
         counts = launch_local(runnable, options.workers or default_workers(runnable), _say,
                               options.on_stale, codes, options.progress_every,
@@ -98,6 +126,8 @@ def run_grid(cfg: GridConfig) -> None:
     if cfg.dry_run:
         for cell in all_cells:
             print(cell.command())
+        if cfg.launcher == "local":
+            _say(memory_note([c for c in all_cells if c.method not in missing], cfg))
         if missing:
             _say(f"note: not registered yet (their cells would be skipped): {', '.join(missing)}")
         return

@@ -17,7 +17,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from zsrl_bench.cli.grid_commands import check_launch_options, launch_cells
+from zsrl_bench.cli.grid_commands import check_launch_options, launch_cells, memory_note
 from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS, TrainCommand, train_config
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.compose import Sweep, compose, expand_sweep
@@ -140,6 +140,8 @@ def run_sweep(args: list[str], say: Any) -> None:
     if options.dry_run:
         for cell in all_cells:
             print(cell.command())
+        if options.launcher == "local":
+            say(memory_note(all_cells, options))
         return
     say(f"sweep: {len(all_cells)} cell(s)")
     hint = (f"`zsrl status grid={options.save_grid}` shows each error" if options.save_grid

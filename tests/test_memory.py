@@ -1,0 +1,73 @@
+"""The launcher's memory estimate: sized from the dataset's files, printed by dry runs, and a
+default worker count the machine cannot hold is refused (an explicit one is not)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from zsrl_bench import cli
+from zsrl_bench.cli.grid_commands import GridConfig, check_memory
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.launch import memory
+from zsrl_bench.launch.grid import cells, load_grid
+
+GRID = """
+name: mem
+methods: [fb, breeze]
+domains: [quadruped]
+datasets: [rnd]
+seeds: [0, 1, 2, 3]
+source: exorl
+"""
+
+
+@pytest.fixture
+def fake_dataset(tmp_path: Path) -> Path:
+    """An ExORL-named quadruped buffer of 5000 episodes (names only: the estimate reads no
+    array)."""
+    buffer = tmp_path / "data" / "exorl" / "quadruped" / "rnd" / "buffer"
+    buffer.mkdir(parents=True)
+    for e in range(5000):
+        (buffer / f"20220101T000000_{e}_1000.npz").touch()
+    (tmp_path / "mem.yaml").write_text(GRID)
+    return tmp_path
+
+
+def grid_cells(root: Path):
+    return cells(load_grid(str(root / "mem.yaml")), str(root / "results"), str(root / "data"))
+
+
+def test_estimate_is_sized_on_the_dataset_files(fake_dataset: Path) -> None:
+    found = memory.estimate(grid_cells(fake_dataset))
+    rows, row_bytes = 5000 * 1001, 4 * (78 + 12)
+    assert found.largest == "exorl/quadruped/rnd"
+    assert found.shared_gib == pytest.approx(rows * row_bytes / memory.GIB)
+    per_worker = memory.PROCESS_GIB["breeze"] + rows * (16 + row_bytes) / memory.GIB
+    assert found.per_worker_gib == pytest.approx(per_worker)
+    assert found.need_gib(2) == pytest.approx(found.shared_gib + 2 * per_worker)
+
+
+def test_too_many_default_workers_are_refused(fake_dataset: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    grid = grid_cells(fake_dataset)
+    found = memory.estimate(grid)
+    fits_one = found.shared_gib + 1.5 * found.per_worker_gib
+    monkeypatch.setattr(memory, "available_gib", lambda: fits_one)
+    monkeypatch.setattr("os.cpu_count", lambda: 4)
+    with pytest.raises(UserError, match=r"memory estimate for 4 worker\(s\).*pass workers=1"):
+        check_memory(grid, GridConfig(grid=str(fake_dataset / "mem.yaml")))
+    check_memory(grid, GridConfig(grid=str(fake_dataset / "mem.yaml"), workers=4))  # explicit
+
+
+def test_dry_run_prints_the_estimate(fake_dataset: Path, capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["grid", f"grid={fake_dataset / 'mem.yaml'}", "dry_run=true", "workers=2",
+                     f"data_root={fake_dataset / 'data'}"]) == 0
+    err = capsys.readouterr().err
+    assert "memory estimate for 2 worker(s)" in err and "exorl/quadruped/rnd, shared" in err
+
+
+def test_no_estimate_without_data(tmp_path: Path) -> None:
+    (tmp_path / "mem.yaml").write_text(GRID)
+    assert memory.estimate(grid_cells(tmp_path)) is None

@@ -1,0 +1,98 @@
+"""What a local grid's workers need in memory, against what the machine has.
+
+A worker's dataset arrays are memory-mapped from the dataset's cache, so workers on one dataset
+share them (``benchmarks/scale.py``): the estimate counts the grid's largest dataset once, plus
+per worker its private part: the transition index arrays (two int64 per transition), the
+one-off copy the dataset statistics make (observations and actions of every transition), and
+the process with its networks and optimizer state.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from zsrl_bench.core.paths import data_root
+from zsrl_bench.launch.grid import Cell
+
+GIB = 2**30
+# Peak RSS of one trainer process at the paper's settings without its dataset, measured with
+# benchmarks/train_speed.py (batch 512, walker dims, README's speed table), rounded up; smaller
+# presets use the floor value. Unknown methods get the largest.
+PROCESS_GIB = {"fb": 0.8, "vcfb": 1.1, "mcfb": 1.2, "sf_lap": 0.8, "hilp": 0.7, "breeze": 2.5,
+               "uniform": 0.4}
+PRESET_PROCESS_GIB = 0.5
+_EPISODE_NAME = re.compile(r".*_(\d+)\.npz$")  # ExORL: <time>_<index>_<length>.npz
+
+
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """GiB a local launch needs: ``shared`` once, ``per_worker`` for each worker."""
+
+    shared_gib: float
+    per_worker_gib: float
+    available_gib: float
+    largest: str  # the dataset the estimate is sized on
+
+    def need_gib(self, workers: int) -> float:
+        return self.shared_gib + workers * self.per_worker_gib
+
+    def max_workers(self) -> int:
+        return max(0, int((self.available_gib - self.shared_gib) // self.per_worker_gib))
+
+    def describe(self, workers: int) -> str:
+        return (f"memory estimate for {workers} worker(s): {self.need_gib(workers):.1f} GiB "
+                f"({self.shared_gib:.1f} GiB of {self.largest}, shared, + {workers} x "
+                f"{self.per_worker_gib:.1f} GiB per worker) of {self.available_gib:.1f} GiB "
+                f"available")
+
+
+def available_gib() -> float:
+    """MemAvailable from /proc/meminfo (the total from sysconf where that is missing)."""
+    meminfo = Path("/proc/meminfo")
+    if meminfo.is_file():
+        for line in meminfo.read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024 / GIB
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / GIB
+
+
+def dataset_rows(folder: Path) -> int | None:
+    """Stored rows of an ExORL-layout dataset from its file names (None when it is absent)."""
+    buffer = folder / "buffer"
+    if not buffer.is_dir():
+        return None
+    rows = 0
+    for name in os.listdir(buffer):
+        match = _EPISODE_NAME.match(name)
+        if match and not name.startswith("."):
+            rows += int(match.group(1)) + 1
+    return rows or None
+
+
+def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
+    """The estimate for running ``cells`` locally; None when no dataset's size is known yet."""
+    from zsrl_bench.envs import get_domain
+
+    sized: dict[tuple[str, str, str], tuple[int, int]] = {}
+    for cell in cells:
+        key = (cell.config.source, cell.domain, cell.dataset)
+        if key in sized or cell.config.source not in ("exorl", "local"):
+            continue
+        root = data_root(cell.config.data_root)
+        rows = dataset_rows(root / cell.config.source / cell.domain / cell.dataset)
+        if rows is not None:
+            spec = get_domain(cell.domain).spec
+            sized[key] = (rows, 4 * (spec.obs_dim + spec.action_dim))
+    if not sized:
+        return None
+    largest = max(sized, key=lambda k: sized[k][0] * sized[k][1])
+    rows, row_bytes = sized[largest]
+    process = max(PRESET_PROCESS_GIB if c.config.preset else
+                  PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
+    per_worker = process + rows * (16 + row_bytes) / GIB  # index arrays + statistics copy
+    return MemoryEstimate(rows * row_bytes / GIB, per_worker, available_gib(),
+                          "/".join(largest))
