@@ -270,3 +270,20 @@ def test_a_failed_cache_build_leaves_no_temp_file(walker_copy, monkeypatch):
     leftovers = list((walker_copy / ".cache").rglob("*")) if (walker_copy / ".cache").exists() \
         else []
     assert not [p for p in leftovers if p.name.endswith(".tmp") or p.name == "manifest.json"]
+
+
+def test_transition_index_is_cached_and_equal(walker_copy):
+    from zsrl_bench.data.dataset import OfflineDataset
+
+    cached = OfflineDataset(load_raw(walker_copy, WALKER))
+    [cache] = cache_dirs(walker_copy)
+    assert (cache / "transition_rows.npy").is_file() and (cache / "episode_end.npy").is_file()
+    assert isinstance(cached.rows_np, np.memmap)  # shared by every worker, as the rows are
+    memory = OfflineDataset(load_raw(walker_copy, WALKER, use_cache=False))
+    assert not isinstance(memory.rows_np, np.memmap)
+    np.testing.assert_array_equal(cached.rows_np, memory.rows_np)
+    np.testing.assert_array_equal(cached.episode_end.numpy(), memory.episode_end.numpy())
+    again = OfflineDataset(load_raw(walker_copy, WALKER), subsample=500)
+    np.testing.assert_array_equal(again.rows_np,
+                                  OfflineDataset(load_raw(walker_copy, WALKER, use_cache=False),
+                                                 subsample=500).rows_np)

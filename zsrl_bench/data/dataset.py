@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from zsrl_bench.core.atomic import write_json
+from zsrl_bench.core.atomic import atomic_open, write_json
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.data.exorl import DatasetError, episode_files, episode_rows, read_episode
 from zsrl_bench.envs import DomainSpec
@@ -38,6 +38,7 @@ class RawDataset:
         physics: [R, p] float64 physics states.
         episode_starts: [E + 1] int64 row offsets; episode e spans rows [starts[e], starts[e+1]).
         files: [E] episode file paths in the same order.
+        cache: the cache folder the arrays are mapped from (None: read into memory).
     """
 
     observations: np.ndarray
@@ -45,6 +46,7 @@ class RawDataset:
     physics: np.ndarray
     episode_starts: np.ndarray
     files: list[Path]
+    cache: Path | None = None
 
     @property
     def num_episodes(self) -> int:
@@ -182,7 +184,30 @@ def load_raw(dataset_path: Path, spec: DomainSpec, max_episodes: int | None = No
     arrays = {n: np.load(cache / f"{n}.npy", mmap_mode="c") for n in _ARRAYS}
     # The cache is keyed by the files only: the same files read as another domain must fail.
     _check_widths(dataset_path, arrays["observations"], arrays["actions"], spec)
-    return RawDataset(files=files, **arrays)
+    return RawDataset(files=files, cache=cache, **arrays)
+
+
+def _index_arrays(raw: RawDataset) -> dict[str, np.ndarray]:
+    rows = raw.transition_rows()
+    episode = np.searchsorted(raw.episode_starts, rows, side="right") - 1
+    return {"transition_rows": rows, "episode_end": raw.episode_starts[episode + 1] - 1}
+
+
+def transition_index(raw: RawDataset) -> dict[str, np.ndarray]:
+    """{"transition_rows": [N] next-state rows, "episode_end": [N] last row of each one's
+    episode}. With a cache they are stored there once and memory-mapped, so workers on one
+    dataset share them as they share the rows."""
+    if raw.cache is None:
+        return _index_arrays(raw)
+    paths = {name: raw.cache / f"{name}.npy" for name in ("transition_rows", "episode_end")}
+    if not all(p.is_file() for p in paths.values()):
+        try:
+            for name, array in _index_arrays(raw).items():
+                with atomic_open(paths[name]) as handle:
+                    np.save(handle, array)
+        except OSError:  # a read-only cache: compute them in memory
+            return _index_arrays(raw)
+    return {name: np.load(path, mmap_mode="c") for name, path in paths.items()}
 
 
 def subsample_indices(num_transitions: int, size: int, seed: int = SUBSAMPLE_SEED) -> np.ndarray:
@@ -206,16 +231,17 @@ class OfflineDataset:
                  subsample: int | None = None):
         self.raw = raw
         self.device = torch.device(device)
-        rows = raw.transition_rows()
+        index = transition_index(raw)
+        rows, episode_end = index["transition_rows"], index["episode_end"]
         if subsample:
-            rows = rows[subsample_indices(len(rows), subsample)]
-        episode = np.searchsorted(raw.episode_starts, rows, side="right") - 1
+            picks = subsample_indices(len(rows), subsample)
+            rows, episode_end = rows[picks], episode_end[picks]
         self.rows_np = rows
         self.observations = torch.as_tensor(np.ascontiguousarray(raw.observations),
                                             device=self.device)
         self.actions = torch.as_tensor(np.ascontiguousarray(raw.actions), device=self.device)
         self.rows = torch.as_tensor(rows, device=self.device)
-        self.episode_end = torch.as_tensor(raw.episode_starts[episode + 1] - 1, device=self.device)
+        self.episode_end = torch.as_tensor(episode_end, device=self.device)
 
     def __len__(self) -> int:
         return len(self.rows_np)
