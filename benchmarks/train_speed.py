@@ -173,7 +173,7 @@ def main(argv: list[str]) -> int:
         return 0
     others = [a for a in argv if not a.startswith("algorithm=")]
     code = 0
-    for name in registry.names():
+    for name in registry.learning_names():
         done = subprocess.run([sys.executable, __file__, f"algorithm={name}", *others])
         code = code or done.returncode
     return code
