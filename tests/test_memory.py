@@ -43,8 +43,8 @@ def test_estimate_is_sized_on_the_dataset_files(fake_dataset: Path) -> None:
     found = memory.estimate(grid_cells(fake_dataset))
     rows, row_bytes = 5000 * 1001, 4 * (78 + 12)
     assert found.largest == "exorl/quadruped/rnd"
-    assert found.shared_gib == pytest.approx(rows * row_bytes / memory.GIB)
-    per_worker = memory.PROCESS_GIB["breeze"] + rows * (16 + row_bytes) / memory.GIB
+    assert found.shared_gib == pytest.approx(rows * (row_bytes + 16) / memory.GIB)
+    per_worker = memory.PROCESS_GIB["breeze"] + rows * row_bytes / memory.GIB
     assert found.per_worker_gib == pytest.approx(per_worker)
     assert found.need_gib(2) == pytest.approx(found.shared_gib + 2 * per_worker)
 

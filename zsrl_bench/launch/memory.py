@@ -1,10 +1,10 @@
 """What a local grid's workers need in memory, against what the machine has.
 
-A worker's dataset arrays are memory-mapped from the dataset's cache, so workers on one dataset
-share them (``benchmarks/scale.py``): the estimate counts the grid's largest dataset once, plus
-per worker its private part: the transition index arrays (two int64 per transition), the
-one-off copy the dataset statistics make (observations and actions of every transition), and
-the process with its networks and optimizer state.
+A worker's dataset arrays and transition index (two int64 per transition) are memory-mapped
+from the dataset's cache, so workers on one dataset share them (``benchmarks/scale.py``): the
+estimate counts the grid's largest dataset once, plus per worker its private part: the one-off
+copy the dataset statistics make (observations and actions of every transition) and the process
+with its networks and optimizer state.
 """
 
 from __future__ import annotations
@@ -93,6 +93,6 @@ def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
     rows, row_bytes = sized[largest]
     process = max(PRESET_PROCESS_GIB if c.config.preset else
                   PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
-    per_worker = process + rows * (16 + row_bytes) / GIB  # index arrays + statistics copy
-    return MemoryEstimate(rows * row_bytes / GIB, per_worker, available_gib(),
+    per_worker = process + rows * row_bytes / GIB  # the statistics copy
+    return MemoryEstimate(rows * (row_bytes + 16) / GIB, per_worker, available_gib(),
                           "/".join(largest))
