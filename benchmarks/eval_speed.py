@@ -141,11 +141,17 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
     policy_only(agent, obs, z, 3)  # warm-up: allocator, lazy init
     out["policy_s"] = _timed(lambda: policy_only(agent, obs, z, steps), device)
     results: list[Any] = []
+    # stochastic policies (BREEZE's candidates, the floor) draw from the agent's generator: both
+    # evaluations start from the same state so that their returns can be compared
+    generators = [g for g in vars(agent).values() if isinstance(g, torch.Generator)]
+    start = [g.get_state() for g in generators]
     out["eval_s"] = _timed(lambda: results.append(evaluate(
         agent, cfg.domain, z_by_task, cfg.episodes, cfg.seed, 0, device, envs=envs)), device)
 
     def dm_control_batched() -> None:
         fresh = make_eval_envs(cfg.domain, tasks, cfg.episodes, lean=False)
+        for g, state in zip(generators, start, strict=True):
+            g.set_state(state)
         results.append(evaluate(agent, cfg.domain, z_by_task, cfg.episodes, cfg.seed, 0, device,
                                 envs=fresh))
 
