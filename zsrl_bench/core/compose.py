@@ -282,13 +282,16 @@ def expand_sweep(schema: Schema, args: Sequence[str]) -> Sweep:
 
 
 class _Completer(CompletionPlugin):
-    """Hydra's completion logic (config keys, group options, files) for one command."""
+    """Hydra's completion logic (config keys, group options, files) for one command; the
+    ``zsrl`` CLI prints its own shell script, so only ``_query`` is used."""
 
-    def install(self) -> None:  # the zsrl CLI prints its own script
-        raise NotImplementedError
+    _SCRIPT = "zsrl --shell-completion install=bash"
+
+    def install(self) -> None:
+        print(f'eval "$({self._SCRIPT})"')
 
     def uninstall(self) -> None:
-        raise NotImplementedError
+        print("complete -r zsrl")
 
     @staticmethod
     def provides() -> str:
@@ -296,10 +299,10 @@ class _Completer(CompletionPlugin):
 
     @staticmethod
     def help(command: str) -> str:
-        return "zsrl --shell-completion install=bash"
+        return _Completer._SCRIPT
 
     def query(self, config_name: str | None) -> None:
-        raise NotImplementedError
+        print(" ".join(self._query(config_name=config_name, line="")))
 
 
 def complete(schema: Schema, line: str) -> list[str]:
