@@ -156,8 +156,10 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
                                 envs=fresh))
 
     out["dm_control_batched_s"] = _timed(dm_control_batched, device)
-    lean_returns = [r.returns for r in results[0]]
-    out["returns_equal_to_dm_control"] = lean_returns == [r.returns for r in results[1]]
+    lean_returns = np.array([r.returns for r in results[0]])
+    dm_returns = np.array([r.returns for r in results[1]])
+    out["returns_equal_to_dm_control"] = bool((lean_returns == dm_returns).all())
+    out["returns_max_abs_diff_vs_dm_control"] = float(np.abs(lean_returns - dm_returns).max())
     if cfg.one_at_a_time:
         def one_at_a_time() -> None:
             for i, seed in enumerate(seeds):
@@ -176,7 +178,8 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
                       out["eval_over_floor_plus_policy"] <= 1.5,
                       "at_least_3x_faster_than_dm_control_batched":
                       out["speedup_vs_dm_control_batched"] >= 3.0}
-    return {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}
+    return {k: round(v, 3) if isinstance(v, float) and not k.endswith("_diff_vs_dm_control")
+            else v for k, v in out.items()}
 
 
 def main(argv: list[str]) -> None:

@@ -12,18 +12,18 @@ from zsrl_bench.envs.batch import LEAN_DOMAINS, EnvBatch
 from zsrl_bench.training.evaluate import evaluate, make_eval_envs
 
 # steps compared per task: walker/quadruped episodes are 1000 steps, jaco's 250
-STEPS = {"walker": 300, "quadruped": 150, "jaco": 40}
+STEPS = {"walker": 300, "quadruped": 150, "jaco": 250}  # jaco: to its time limit
 ALL_TASKS = [(d, t) for d in STEPS for t in get_domain(d).spec.tasks]
 
 
 def test_twelve_tasks_are_covered() -> None:
-    assert len(ALL_TASKS) == 12 and set(LEAN_DOMAINS) == {"walker", "quadruped"}
+    assert len(ALL_TASKS) == 12 and set(LEAN_DOMAINS) == {"walker", "quadruped", "jaco"}
 
 
 @pytest.mark.parametrize(("domain", "task"), ALL_TASKS)
 def test_batch_equals_dm_control(domain: str, task: str) -> None:
     """Observations, rewards and done flags of two seeded episodes, on the same random actions,
-    equal those of the dm_control environment (the lean path for walker and quadruped)."""
+    equal those of the dm_control environment (the lean path: MuJoCo stepped directly)."""
     seeds = [3, 4]
     batch = EnvBatch(domain, [task, task])
     references = [make_env(domain, task, s) for s in seeds]
@@ -79,8 +79,14 @@ def test_reused_environments_equal_fresh_ones(domain: str) -> None:
     for step in (0, 500):  # two evaluations on the same environments
         reused = evaluate(agent, domain, _z(tasks), 2, seed=1, step=step, envs=envs)
         fresh = evaluate(agent, domain, _z(tasks), 2, seed=1, step=step,
-                         envs=make_eval_envs(domain, tasks, 2, lean=False))
-        assert [r.returns for r in reused] == [r.returns for r in fresh]
+                         envs=make_eval_envs(domain, tasks, 2))
+        assert [r.returns for r in reused] == [r.returns for r in fresh]  # bit for bit
+        # and dm_control's own stepping: equal but for the last bits of the vectorised rewards
+        # (numpy's array exp vs its scalar one)
+        dm = evaluate(agent, domain, _z(tasks), 2, seed=1, step=step,
+                      envs=make_eval_envs(domain, tasks, 2, lean=False))
+        np.testing.assert_allclose([r.returns for r in reused], [r.returns for r in dm],
+                                   rtol=1e-12, atol=1e-12)
     assert reused[0].returns != evaluate(agent, domain, _z(tasks), 2, seed=1, step=0,
                                          envs=envs)[0].returns  # another step, other episodes
 

@@ -3,13 +3,13 @@
 :class:`EnvBatch` holds E environments of one domain (one per evaluation episode slot). Each
 ``reset(seeds)`` reseeds every environment's task RNG and resets it through dm_control, so an
 episode depends only on its seed: a batch reused across evaluations gives the same episodes as
-fresh environments. For walker and quadruped, ``step`` skips dm_control's per-step Python
-(TimeStep, observation dicts, named indexing, flattening) and calls MuJoCo directly, in the
-order dm_control's ``Physics.step`` does (``mj_step2``, ``mj_step`` for the remaining substeps,
-``mj_step1``), then reads observations and reward inputs from MjData with index arrays computed
-once, and evaluates the domain's vectorised reward function for all environments at once. The
-results equal dm_control's (tests/test_env_batch.py). Jaco (composer observables, a physics
-rebuilt at each reset) and Kitchen (gymnasium) step through their environments' own ``step``.
+fresh environments. For walker, quadruped and jaco, ``step`` skips dm_control's per-step
+Python (TimeStep, observation dicts or composer observables, named indexing, flattening) and
+calls MuJoCo directly, in the order dm_control's ``Physics.step`` does (``mj_step2``, ``mj_step``
+for the remaining substeps, ``mj_step1``; composer: one such step per substep), then reads
+observations and reward inputs from MjData with index arrays computed once, and evaluates the
+domain's vectorised reward function for all environments at once. The results equal
+dm_control's (tests/test_env_batch.py). Kitchen (gymnasium) steps through its own ``step``.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def _sensor_index(model: mujoco.MjModel, sensor_ids: Sequence[int]) -> np.ndarra
                            for i in sensor_ids]).astype(np.int64)
 
 
-def _walker(model: mujoco.MjModel) -> tuple[list[Gather], list[Gather]]:
+def _walker(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
     """dm_control walker: orientations (xmat xx, xz of every body but the world), torso height,
     qvel; reward inputs as ``walker.reward_inputs``."""
     torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
@@ -60,7 +60,7 @@ def _walker(model: mujoco.MjModel) -> tuple[list[Gather], list[Gather]]:
     return obs, rewards
 
 
-def _quadruped(model: mujoco.MjModel) -> tuple[list[Gather], list[Gather]]:
+def _quadruped(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
     """dm_control quadruped (``_common_observations``): egocentric state (hinge qpos, hinge qvel,
     act), torso velocity, torso upright, IMU (gyro, accelerometer), arcsinh(force, torque)."""
     hinges = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE)
@@ -84,9 +84,54 @@ def _quadruped(model: mujoco.MjModel) -> tuple[list[Gather], list[Gather]]:
     return obs, rewards
 
 
-# domains whose envs step through MuJoCo directly: {domain: model -> (obs, reward inputs)}
-LEAN_DOMAINS: dict[str, Callable[[mujoco.MjModel], tuple[list[Gather], list[Gather]]]] = {
-    "walker": _walker, "quadruped": _quadruped}
+def _jaco(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
+    """dm_control's Jaco observables (PERFECT_FEATURES, ``jaco.OBS_KEYS`` order): arm joints as
+    (sin, cos) pairs, arm torques projected on the joint axes (symmetric-log scaled), arm joint
+    velocities, hand joint positions and velocities, pinch site position and rotation matrix;
+    reward input: the pinch site position."""
+    task, physics = env._env.task, env.physics
+    arm = physics.bind(task._arm.joints).element_id
+    hand = physics.bind(task._hand.joints).element_id
+    torque = physics.bind(task._arm.joint_torque_sensors).element_id
+    site = int(physics.bind(task._hand.pinch_site).element_id)
+    axes = model.jnt_axis[arm].copy()
+
+    def sin_cos(q: np.ndarray) -> np.ndarray:
+        return np.stack([np.sin(q), np.cos(q)], -1).ravel()
+
+    def about_axes(t: np.ndarray) -> np.ndarray:
+        # PERFECT_FEATURES corrupts force/torque readings with a symmetric log: sign(x) log1p|x|
+        torques = np.einsum("ij,ij->i", t.reshape(-1, 3), axes)
+        return np.sign(torques) * np.log1p(abs(torques))
+
+    obs = [Gather("qpos", model.jnt_qposadr[arm].astype(np.int64), sin_cos),
+           Gather("sensordata", _sensor_index(model, torque), about_axes),
+           Gather("qvel", model.jnt_dofadr[arm].astype(np.int64)),
+           Gather("qpos", model.jnt_qposadr[hand].astype(np.int64)),
+           Gather("qvel", model.jnt_dofadr[hand].astype(np.int64)),
+           Gather("site_xpos", np.arange(site * 3, site * 3 + 3)),
+           Gather("site_xmat", np.arange(site * 9, site * 9 + 9))]
+    return obs, [Gather("site_xpos", np.arange(site * 3, site * 3 + 3))]
+
+
+# domains whose envs step through MuJoCo directly: {domain: (model, an env) -> (obs, reward
+# inputs)}
+LEAN_DOMAINS: dict[str, Callable[[mujoco.MjModel, DomainEnv],
+                                 tuple[list[Gather], list[Gather]]]] = {
+    "walker": _walker, "quadruped": _quadruped, "jaco": _jaco}
+
+
+def _physics_step(model: mujoco.MjModel, data: mujoco.MjData, n: int, rk4: bool) -> None:
+    """dm_control's ``Physics.step(n)``: RK4 takes plain steps; Euler finishes the step begun by
+    the last ``mj_step1`` (``mj_step2``), takes the other ``n - 1``, then ``mj_step1`` so that
+    positions and velocities are up to date for observations and rewards."""
+    if rk4:
+        mujoco.mj_step(model, data, n)
+    else:
+        mujoco.mj_step2(model, data)
+        if n > 1:
+            mujoco.mj_step(model, data, n - 1)
+    mujoco.mj_step1(model, data)
 
 
 def _read(data: Any, gathers: list[Gather]) -> np.ndarray:
@@ -131,13 +176,20 @@ class EnvBatch:
         return len(self.envs)
 
     def _setup_lean(self, domain: str) -> None:
-        self._physics = [env.physics for env in self.envs]  # suite physics persist over resets
-        model = self._physics[0].model.ptr
-        self._obs_gathers, self._reward_gathers = LEAN_DOMAINS[domain](model)
-        self._substeps = [int(round(env._env.control_timestep() / p.model.opt.timestep))
-                          for env, p in zip(self.envs, self._physics, strict=True)]
+        env = self.envs[0]
+        env.reset()  # composer builds its physics at reset
+        self._physics = [e.physics for e in self.envs]
+        model = env.physics.model.ptr
+        self._obs_gathers, self._reward_gathers = LEAN_DOMAINS[domain](model, env)
+        self._composer = hasattr(env._env, "random_state")
+        if self._composer:  # composer: one physics step per substep; done at its time limit
+            self._substeps = [e._env._n_sub_steps for e in self.envs]
+            self._time_limit = float(env._env._time_limit)
+        else:
+            self._substeps = [int(round(e._env.control_timestep() / e.physics.model.opt.timestep))
+                              for e in self.envs]
         self._rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        self._low, self._high = self.envs[0]._low, self.envs[0]._high
+        self._low, self._high = env._low, env._high
         task_names = list(self.domain.spec.tasks)
         self._task_index = np.array([task_names.index(t) for t in self.tasks])
 
@@ -150,6 +202,8 @@ class EnvBatch:
         for env, seed in zip(self.envs, seeds, strict=True):
             env.reseed(int(seed))
             out.append(env.reset())
+        if self.lean:  # composer environments build a new physics at every reset
+            self._physics = [env.physics for env in self.envs]
         return np.stack(out)
 
     def step(self, actions: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray,
@@ -175,7 +229,10 @@ class EnvBatch:
         table = np.stack([np.asarray(by_task[t], dtype=np.float64) for t in self.domain.spec.tasks])
         rewards = table[self._task_index[index], np.arange(len(index))]
         self._steps[index] += 1
-        done = self._steps[index] >= self.domain.spec.episode_length
+        if self._composer:  # composer ends an episode when the physics time reaches the limit
+            done = np.array([self._physics[i].data.ptr.time >= self._time_limit for i in index])
+        else:
+            done = self._steps[index] >= self.domain.spec.episode_length
         return obs.astype(np.float32), rewards, done
 
     def _step_chunk(self, scaled: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -187,13 +244,11 @@ class EnvBatch:
             model, data = physics.model.ptr, physics.data.ptr
             np.copyto(data.ctrl, scaled[j])
             n = self._substeps[i]
-            if self._rk4:  # dm_control's Physics.step for RK4: plain steps, then step1
-                mujoco.mj_step(model, data, n)
-            else:  # Euler: finish the step begun by the last mj_step1, like dm_control
-                mujoco.mj_step2(model, data)
-                if n > 1:
-                    mujoco.mj_step(model, data, n - 1)
-            mujoco.mj_step1(model, data)
+            if self._composer:  # composer calls Physics.step() once per substep
+                for _ in range(n):
+                    _physics_step(model, data, 1, self._rk4)
+            else:
+                _physics_step(model, data, n, self._rk4)
             obs.append(_read(data, self._obs_gathers))
             inputs.append(_read(data, self._reward_gathers))
         return np.stack(obs), np.stack(inputs)

@@ -2,7 +2,7 @@
 
 At each env step one network call ``agent.act(obs [E, o], z [E, d])`` serves all E = tasks x
 episodes environments, stepped by :class:`~zsrl_bench.envs.batch.EnvBatch` (built once per run,
-reseeded per episode; MuJoCo stepped directly for walker and quadruped). Per-task score as the
+reseeded per episode; MuJoCo stepped directly for walker, quadruped, jaco). Per-task score as the
 paper: IQM over episodes (trimmed mean, 25 %).
 """
 
