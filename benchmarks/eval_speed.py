@@ -76,9 +76,8 @@ def _timed(fn: Any, device: torch.device) -> float:
 def physics_only(envs: EnvBatch, actions: np.ndarray, seeds: list[int]) -> None:
     """MuJoCo's substeps with precomputed actions: no observations, rewards or policy."""
     envs.reset(seeds)
-    physics = [env.physics for env in envs.envs]
-    pairs = [(p.model.ptr, p.data.ptr, int(round(env._env.control_timestep() / p.timestep())))
-             for env, p in zip(envs.envs, physics, strict=True)]
+    pairs = [(model, data, n) for (model, data), n in zip(envs.mujoco_pairs, envs.substeps,
+                                                           strict=True)]
     for t in range(actions.shape[0]):
         for (model, data, n), action in zip(pairs, actions[t], strict=True):
             data.ctrl[:] = action

@@ -149,7 +149,9 @@ class EnvBatch:
     environments ``index`` and returns (obs [k, o] float32, rewards [k] float64, done [k] bool).
     ``workers`` threads step the lean path's environments in contiguous chunks: MuJoCo releases
     the GIL, so the physics runs in parallel without processes or copies, and each environment's
-    result does not depend on the chunking (the same numbers with 1 or N workers).
+    result does not depend on the chunking (the same numbers with 1 or N workers). On the lean
+    path ``mujoco_pairs`` holds each environment's (MjModel, MjData), refreshed at every reset,
+    and ``substeps`` its physics steps per control step.
     """
 
     def __init__(self, domain: str, tasks: Sequence[str], lean: bool = True, workers: int = 1):
@@ -178,20 +180,24 @@ class EnvBatch:
     def _setup_lean(self, domain: str) -> None:
         env = self.envs[0]
         env.reset()  # composer builds its physics at reset
-        self._physics = [e.physics for e in self.envs]
+        self._bind_physics()
         model = env.physics.model.ptr
         self._obs_gathers, self._reward_gathers = LEAN_DOMAINS[domain](model, env)
         self._composer = hasattr(env._env, "random_state")
         if self._composer:  # composer: one physics step per substep; done at its time limit
-            self._substeps = [e._env._n_sub_steps for e in self.envs]
+            self.substeps = [e._env._n_sub_steps for e in self.envs]
             self._time_limit = float(env._env._time_limit)
         else:
-            self._substeps = [int(round(e._env.control_timestep() / e.physics.model.opt.timestep))
-                              for e in self.envs]
+            self.substeps = [int(round(e._env.control_timestep() / e.physics.model.opt.timestep))
+                             for e in self.envs]
         self._rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
         self._low, self._high = env._low, env._high
         task_names = list(self.domain.spec.tasks)
         self._task_index = np.array([task_names.index(t) for t in self.tasks])
+
+    def _bind_physics(self) -> None:
+        """(MjModel, MjData) of every environment, looked up once per reset, not per step."""
+        self.mujoco_pairs = [(env.physics.model.ptr, env.physics.data.ptr) for env in self.envs]
 
     def reset(self, seeds: Sequence[int]) -> np.ndarray:
         """Reseed and reset every environment: obs [E, o] float32."""
@@ -203,7 +209,7 @@ class EnvBatch:
             env.reseed(int(seed))
             out.append(env.reset())
         if self.lean:  # composer environments build a new physics at every reset
-            self._physics = [env.physics for env in self.envs]
+            self._bind_physics()
         return np.stack(out)
 
     def step(self, actions: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray,
@@ -230,7 +236,7 @@ class EnvBatch:
         rewards = table[self._task_index[index], np.arange(len(index))]
         self._steps[index] += 1
         if self._composer:  # composer ends an episode when the physics time reaches the limit
-            done = np.array([self._physics[i].data.ptr.time >= self._time_limit for i in index])
+            done = np.array([self.mujoco_pairs[i][1].time >= self._time_limit for i in index])
         else:
             done = self._steps[index] >= self.domain.spec.episode_length
         return obs.astype(np.float32), rewards, done
@@ -240,10 +246,9 @@ class EnvBatch:
         reward inputs [k, r])."""
         obs, inputs = [], []
         for j, i in enumerate(index):
-            physics = self._physics[i]
-            model, data = physics.model.ptr, physics.data.ptr
+            model, data = self.mujoco_pairs[i]
             np.copyto(data.ctrl, scaled[j])
-            n = self._substeps[i]
+            n = self.substeps[i]
             if self._composer:  # composer calls Physics.step() once per substep
                 for _ in range(n):
                     _physics_step(model, data, 1, self._rk4)
