@@ -23,11 +23,10 @@ from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.compose import Sweep, compose, expand_sweep
 from zsrl_bench.core.config import ConfigError, to_dict
 from zsrl_bench.launch.grid import GRID_OWNED, Cell, GridSpec, cells, load_grid
-from zsrl_bench.training.config import TrainConfig, default_run_dir
+from zsrl_bench.training.config import LOCATION_FIELDS, TrainConfig, default_run_dir
 
 # keys the default run directory names: sweeping them needs no extra folder level
 IDENTITY_KEYS = frozenset({"algorithm", "domain", "dataset", "seed", "subsample", "source"})
-LOCATION_KEYS = frozenset({"run_dir", "results_root", "data_root"})
 PRESENTATION_KEYS = frozenset({"progress"})
 
 
@@ -49,7 +48,7 @@ def sweep_commands(args: list[str]) -> tuple[Sweep, list[TrainCommand]]:
 def variant_name(swept: dict[str, list[str]], job: list[str]) -> str:
     """The folder naming a job's values of swept keys that the run directory does not name
     (e.g. ``agent.lr=0.0001``), as Hydra's ``override_dirname``; "" when there are none."""
-    extra = [_key(k) for k in swept if _key(k) not in IDENTITY_KEYS | LOCATION_KEYS]
+    extra = [_key(k) for k in swept if _key(k) not in IDENTITY_KEYS | LOCATION_FIELDS]
     chosen = {_key(o.split("=", 1)[0]): o.split("=", 1)[1] for o in job if "=" in o}
     parts = [f"{k}={chosen[k]}" for k in extra if k in chosen]
     return re.sub(r"[^\w.=,+\-]", "_", ",".join(parts))

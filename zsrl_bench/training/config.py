@@ -49,6 +49,10 @@ class TrainConfig:
                                             "threads")
 
 
+# where a run's files live, not what it computes: moving data or results keeps a run resumable
+LOCATION_FIELDS = frozenset({"data_root", "results_root", "run_dir"})
+
+
 def regime(cfg: TrainConfig) -> str:
     """``full`` or the subsample size in thousands (``100k``)."""
     return regime_name(cfg.subsample)

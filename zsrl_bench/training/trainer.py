@@ -39,6 +39,7 @@ from zsrl_bench.records.runs import (
     source_state,
 )
 from zsrl_bench.training.config import (
+    LOCATION_FIELDS,
     EvalConfig,
     TrainConfig,
     check_train_config,
@@ -88,8 +89,7 @@ def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
     return OmegaConf.to_yaml({"train": train, "algorithm": to_dict(algo_cfg)})
 
 
-# where a run's files live, not what it computes: moving data or results keeps a run resumable
-LOCATION_KEYS = frozenset({"train.data_root", "train.results_root", "train.run_dir"})
+LOCATION_KEYS = frozenset(f"train.{name}" for name in LOCATION_FIELDS)  # config.yaml keys
 
 
 def config_difference(path: Path, expected_yaml: str) -> list[str]:
