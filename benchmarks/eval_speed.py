@@ -92,6 +92,16 @@ def floor(envs: EnvBatch, actions: np.ndarray, seeds: list[int]) -> None:
         envs.step(actions[t], index)
 
 
+def one_env_at_a_time(agent: Any, domain: str, tasks: list[str], episodes: int, seed: int,
+                      z_by_task: dict[str, torch.Tensor], device: torch.device) -> None:
+    """The references' evaluation: one dm_control environment, one ``act`` call per step, the
+    same episodes (seeds) as the batched evaluation at step 0."""
+    owners = eval_layout(tasks, episodes)
+    for owner, seed_ in zip(owners, eval_seeds(tasks, episodes, seed, 0), strict=True):
+        single = EnvBatch(domain, [tasks[owner]], lean=False)
+        rollout(agent, single, [seed_], z_by_task[tasks[owner]][None], device)
+
+
 def policy_only(agent: Any, obs: torch.Tensor, z: torch.Tensor, steps: int) -> None:
     for _ in range(steps):
         agent.act(obs, z)
@@ -160,12 +170,8 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
     out["returns_equal_to_dm_control"] = bool((lean_returns == dm_returns).all())
     out["returns_max_abs_diff_vs_dm_control"] = float(np.abs(lean_returns - dm_returns).max())
     if cfg.one_at_a_time:
-        def one_at_a_time() -> None:
-            for i, seed in enumerate(seeds):
-                single = EnvBatch(cfg.domain, [tasks[owners[i]]], lean=False)
-                rollout(agent, single, [seed], z[i:i + 1], device)
-
-        out["one_at_a_time_s"] = _timed(one_at_a_time, device)
+        out["one_at_a_time_s"] = _timed(lambda: one_env_at_a_time(
+            agent, cfg.domain, tasks, cfg.episodes, cfg.seed, z_by_task, device), device)
     physics, floor_s, policy = out["physics_s"], out["floor_s"], out["policy_s"]
     out["split_s"] = {"physics": physics, "observation_reward": floor_s - physics,
                       "network": policy, "python_overhead": out["eval_s"] - floor_s - policy}

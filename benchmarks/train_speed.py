@@ -102,8 +102,9 @@ def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
               device: torch.device) -> dict[str, Any]:
     """Batched evaluation (environments built, then stepped together) and the references' way
     (one dm_control environment at a time); ``benchmarks/eval_speed.py`` has the full split."""
-    from zsrl_bench.envs.batch import EnvBatch
-    from zsrl_bench.training.evaluate import eval_layout, eval_seeds, evaluate, rollout
+    from eval_speed import one_env_at_a_time  # this folder: the references' way, timed there too
+
+    from zsrl_bench.training.evaluate import evaluate
 
     tasks = list(get_domain(DOMAIN).spec.tasks)
     g = torch.Generator().manual_seed(seed)
@@ -114,10 +115,7 @@ def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
     _sync(device)
     out["batched_s"] = round(time.perf_counter() - began, 2)
     began = time.perf_counter()  # the references' way: one env, one act call per step
-    owners = eval_layout(tasks, episodes)
-    for owner, episode_seed in zip(owners, eval_seeds(tasks, episodes, seed, 0), strict=True):
-        single = EnvBatch(DOMAIN, [tasks[owner]], lean=False)
-        rollout(agent, single, [episode_seed], z_by_task[tasks[owner]][None], device)
+    one_env_at_a_time(agent, DOMAIN, tasks, episodes, seed, z_by_task, device)
     _sync(device)
     out["one_at_a_time_s"] = round(time.perf_counter() - began, 2)
     out["speedup"] = round(out["one_at_a_time_s"] / max(out["batched_s"], 1e-9), 2)
