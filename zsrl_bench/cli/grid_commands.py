@@ -11,7 +11,13 @@ from zsrl_bench.core.config import check_counts, option, to_dict
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, data_root_option, results_root, results_root_option
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
-from zsrl_bench.launch.runner import cell_state, failure_advice, launch_local, launch_slurm
+from zsrl_bench.launch.runner import (
+    ON_STALE,
+    cell_state,
+    failure_advice,
+    launch_local,
+    launch_slurm,
+)
 
 
 def _say(message: str) -> None:
@@ -71,8 +77,8 @@ def check_launch_options(options: LaunchOptions) -> None:
         raise UserError(f"progress_every={options.progress_every}: must be >= 0 (0: no progress)")
     if options.launcher not in ("local", "slurm"):
         raise UserError(f"unknown launcher {options.launcher!r}; known: local, slurm")
-    if options.on_stale not in ("refuse", "rerun", "keep"):
-        raise UserError(f"on_stale={options.on_stale!r}; known: refuse, rerun, keep")
+    if options.on_stale not in ON_STALE:  # checked before a dry run or a Slurm submission too
+        raise UserError(f"on_stale={options.on_stale!r}; known: {', '.join(ON_STALE)}")
 
 
 def memory_note(cells: list[Cell], options: LaunchOptions) -> str:
@@ -90,8 +96,10 @@ def check_memory(cells: list[Cell], options: LaunchOptions) -> None:
     ``workers=N`` is the user's call)."""
     from zsrl_bench.launch.memory import estimate
 
+    if options.workers is not None:
+        return
     found = estimate(cells)
-    if found is None or options.workers is not None:
+    if found is None:
         return
     workers = default_workers(cells)
     if found.need_gib(workers) > found.available_gib:
