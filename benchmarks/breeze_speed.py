@@ -2,7 +2,7 @@
 
     python benchmarks/breeze_speed.py [--updates 3] [--warmup 1] [--device cpu]
         [--domain walker --dataset rnd --regime full] [--preset demo] [--act-envs 40]
-        [--act-calls 2] [--compile] [--threads N]
+        [--act-calls 2] [--compile] [--compile-act] [--threads N]
 
 Defaults: paper settings (BreezeConfig defaults plus the per-domain row that ``for_run`` picks;
 Walker-RND full: K_train 9, T 5, K_eval 64) with walker's dims (obs 24, action 6) and random
@@ -59,6 +59,7 @@ def build_config(args: argparse.Namespace) -> BreezeConfig:
     if args.preset:
         values.update(BreezeConfig.PRESETS[args.preset])
     values["compile"] = args.compile
+    values["compile_act"] = args.compile_act
     return BreezeConfig(**values)
 
 
@@ -100,6 +101,8 @@ def main() -> None:
     parser.add_argument("--act-envs", type=int, default=40)
     parser.add_argument("--act-calls", type=int, default=2)
     parser.add_argument("--compile", action="store_true")
+    parser.add_argument("--compile-act", action="store_true",
+                        help="act's sampling loop and scoring as one compiled graph")
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     if args.threads:
@@ -146,7 +149,8 @@ def main() -> None:
         "torch": torch.__version__, "threads": torch.get_num_threads(),
         "machine": platform.processor() or platform.machine(),
         "setting": {"domain": args.domain, "dataset": args.dataset, "regime": args.regime,
-                    "preset": args.preset, "compile": args.compile, "obs_dim": obs_dim,
+                    "preset": args.preset, "compile": args.compile,
+                    "compile_act": args.compile_act, "obs_dim": obs_dim,
                     "action_dim": action_dim, "batch_size": cfg.batch_size,
                     "k_train": cfg.k_train, "rho_a": cfg.rho_a, "k_eval": cfg.k_eval,
                     "diffusion_steps": cfg.diffusion_steps, "policy": cfg.policy,

@@ -1,7 +1,7 @@
 """Zero-shot evaluation against the physics floor; prints one JSON object.
 
     python benchmarks/eval_speed.py [algorithm=fb] [domain=walker] [episodes=10] [device=cpu]
-        [preset=<name>] [one_at_a_time=true] [threads=<n>]
+        [preset=<name>] [one_at_a_time=true] [threads=<n>] [compile_act=false]
 
 For E = tasks x episodes environments of one evaluation (paper settings: 4 tasks x 10), times:
 - ``physics_s``: MuJoCo alone, the same substeps per env step, precomputed actions;
@@ -58,6 +58,7 @@ class EvalSpeedConfig:
     preset: str | None = None  # e.g. tiny for a smoke run
     one_at_a_time: bool = True  # also time the references' one-env-at-a-time evaluation
     threads: int | None = None  # torch.set_num_threads
+    compile_act: bool = False  # BREEZE: act's sampling loop as one compiled graph
     seed: int = 0
 
 
@@ -119,6 +120,10 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
     tasks = list(spec.tasks)
     train = TrainConfig(algorithm=cfg.algorithm, domain=cfg.domain, preset=cfg.preset)
     agent_cfg = algorithm_config(train)
+    if cfg.compile_act:
+        if not hasattr(agent_cfg, "compile_act"):
+            raise SystemExit(f"compile_act=true: {cfg.algorithm} has no compile_act option")
+        agent_cfg.compile_act = True
     agent = registry.get(cfg.algorithm).agent_cls(agent_cfg, spec.obs_dim, spec.action_dim,
                                                   device, cfg.seed)
     g = torch.Generator().manual_seed(cfg.seed)
@@ -134,6 +139,7 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
                            "device": str(device), "tasks": tasks,
                            "episodes_per_task": cfg.episodes, "envs": n_envs,
                            "env_steps": n_envs * steps, "preset": cfg.preset,
+                           "compile_act": cfg.compile_act,
                            "torch_threads": torch.get_num_threads(),
                            "machine": platform.processor() or platform.machine()}
     began = time.perf_counter()
@@ -147,7 +153,9 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
     owners = eval_layout(tasks, cfg.episodes)
     z = torch.stack([z_by_task[tasks[t]] for t in owners]).to(device)
     obs = torch.as_tensor(envs.reset(seeds), device=device)
-    policy_only(agent, obs, z, 3)  # warm-up: allocator, lazy init
+    began = time.perf_counter()
+    policy_only(agent, obs, z, 3)  # warm-up: allocator, lazy init, compile_act's compilation
+    out["policy_warmup_s"] = time.perf_counter() - began
     out["policy_s"] = _timed(lambda: policy_only(agent, obs, z, steps), device)
     results: list[Any] = []
     # stochastic policies (BREEZE's candidates, the floor) draw from the agent's generator: both

@@ -120,7 +120,7 @@ def test_rejection_sampling_returns_the_argmax_candidate_in_one_call():
     obs = torch.tensor([[0.0], [1.0], [2.0]])  # N = 3
     z = torch.zeros(3, 1)
 
-    def sample(o, zz, generator):
+    def sample(o, zz):
         calls.append(o.shape[0])
         # candidate j of state i: i + 0.1 * j (rows of a state are adjacent)
         j = torch.arange(o.shape[0]) % 4
@@ -129,10 +129,10 @@ def test_rejection_sampling_returns_the_argmax_candidate_in_one_call():
     def q_value(o, a, zz):
         return -(a[:, 0] - o[:, 0] - 0.21).abs()  # best candidate: j = 2
 
-    best = rejection_sample(sample, q_value, obs, z, 4, None)
+    best = rejection_sample(sample, q_value, obs, z, 4)
     assert calls == [12]  # one batched call of N*K rows
     assert torch.allclose(best, torch.tensor([[0.2], [1.2], [2.2]]))
-    assert rejection_sample(sample, q_value, obs, z, 1, None).shape == (3, 1)
+    assert rejection_sample(sample, q_value, obs, z, 1).shape == (3, 1)
 
 
 # ---------------------------------------------------------------- per-domain tables
@@ -321,6 +321,20 @@ def test_model_alone_acts_from_agent_checkpoint():
     gen_state = agent.act_generator.get_state()
     expected = agent.act(obs, z)
     assert torch.equal(model.act(obs, z, torch.Generator().set_state(gen_state)), expected)
+
+
+def test_compile_act_equals_eager_within_float_tolerance():
+    """compile_act=true runs act's sampling loop and candidate scoring as one torch.compile
+    graph: the same draws from act_generator, actions equal to eager ones within 1e-5."""
+    small = {"diffusion_steps": 2, "policy_blocks": 1, "fb_enhancement": False, "k_eval": 3}
+    eager, compiled = make_agent(**small), make_agent(compile_act=True, **small)
+    g = torch.Generator().manual_seed(1)
+    obs, z = torch.randn(6, OBS_DIM, generator=g), sqrt_d_normalize(torch.randn(6, 8, generator=g))
+    for _ in range(2):  # the second call reuses the graph
+        expected, got = eager.act(obs, z), compiled.act(obs, z)
+        assert torch.allclose(got, expected, atol=1e-5), (got - expected).abs().max()
+    assert torch.equal(compiled.act_generator.get_state(), eager.act_generator.get_state())
+    assert set(compiled.model._compiled) == {"cpu"}
 
 
 def test_standardisation_and_action_box():

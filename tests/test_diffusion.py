@@ -138,6 +138,31 @@ def test_sample_shape_and_generator_determinism():
     assert a.shape == (7, 2) and torch.equal(a, b) and not torch.equal(a, c)
 
 
+
+def test_sample_draws_in_the_order_of_the_interleaved_loop():
+    """sample = sample_from_noise(sampling_noise(...)): bit-equal to DDPM sampling that draws a_T
+    and each step's noise inside the loop, so splitting draws from the loop changed nothing."""
+    policy = small_policy(dropout=0.1).eval()
+    obs, z = torch.randn(6, 3), torch.randn(6, 4)
+    gen = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        # the former loop: the same network calls, a_T then one draw per step i > 0 inside it
+        cond, time_feats = policy.net.condition(obs, z), policy.net.time_features(torch.arange(5))
+        x = torch.randn(6, 2, generator=gen)
+        for i in reversed(range(policy.steps)):
+            eps = policy.net.denoise(x, time_feats[i:i + 1], cond)
+            x = (x - policy.betas[i] / (1 - policy.alpha_bars[i]).sqrt() * eps) \
+                / policy.alphas[i].sqrt()
+            if i > 0:
+                x = x + policy.betas[i].sqrt() * torch.randn(6, 2, generator=gen)
+        split = torch.Generator().manual_seed(3)
+        noise = policy.sampling_noise(6, split)
+        assert noise.shape == (policy.steps, 6, 2)
+        assert torch.equal(policy.sample(obs, z, torch.Generator().manual_seed(3)), x)
+        assert torch.equal(policy.sample_from_noise(obs, z, noise), x)
+    assert torch.equal(split.get_state(), gen.get_state())  # the same number of draws
+
+
 # ---------------------------------------------------------------- weighted regression
 
 

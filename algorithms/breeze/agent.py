@@ -135,6 +135,9 @@ class BreezeConfig(MethodConfig):
     # mode between evaluations; False (a switch) runs those passes in eval mode
     no_grad_dropout: bool = True
     compile: bool = False  # torch.compile F, B, V and the policy networks
+    # torch.compile act's K x T sampling loop and candidate scoring as one graph (CUDA: a CUDA
+    # graph); equal to eager within float tolerance
+    compile_act: bool = False
     max_sample_rows: int = 16384  # act/diagnostics sample at most this many rows per call
     diag_k: int = 0  # candidates for the Q diagnostic's action (0: k_eval, as act)
 
@@ -218,21 +221,19 @@ def advantage_weights(q: torch.Tensor, v: torch.Tensor, alpha: float,
     return torch.exp(alpha * (q - v)).clamp(max=clip).detach()
 
 
-def rejection_sample(sample: Callable[[torch.Tensor, torch.Tensor, torch.Generator | None],
-                                      torch.Tensor],
+def rejection_sample(sample: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
                      q_value: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor],
-                     obs: torch.Tensor, z: torch.Tensor, k: int,
-                     generator: torch.Generator | None) -> torch.Tensor:
+                     obs: torch.Tensor, z: torch.Tensor, k: int) -> torch.Tensor:
     """The best of k policy samples per state by Q, as one batched call of N*k rows.
 
-    sample(obs [M, o], z [M, d], generator) -> actions [M, a]; q_value(obs, action, z) -> [M].
+    sample(obs [M, o], z [M, d]) -> actions [M, a]; q_value(obs, action, z) -> [M].
     obs [N, o], z [N, d] -> [N, a]: argmax_j q(s, a_j, z) over a_1..a_k ~ pi(s, z). k = 1 returns
     the single sample without scoring it.
     """
     n = obs.shape[0]
     rep_obs = obs.repeat_interleave(k, dim=0)  # N*K x o, the K copies of a state adjacent
     rep_z = z.repeat_interleave(k, dim=0)  # N*K x d
-    candidates = sample(rep_obs, rep_z, generator)  # N*K x a
+    candidates = sample(rep_obs, rep_z)  # N*K x a
     if k == 1:
         return candidates
     q = q_value(rep_obs, candidates, rep_z).view(n, k)  # N x K
@@ -254,6 +255,7 @@ class GaussianPolicy(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int,
                  hidden_layers: int) -> None:
         super().__init__()
+        self.action_dim = action_dim
         self.net = mlp(obs_dim + z_dim, [hidden_dim] * hidden_layers, 2 * action_dim)
 
     def _mean_log_std(self, obs: torch.Tensor, z: torch.Tensor
@@ -271,12 +273,25 @@ class GaussianPolicy(nn.Module):
             log_prob = log_prob * weights.detach()
         return -log_prob.mean()
 
+    def sampling_noise(self, rows: int, generator: torch.Generator | None = None,
+                       device: torch.device | None = None,
+                       dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """The one draw of :meth:`sample`: [1, rows, a]."""
+        return torch.randn((1, rows, self.action_dim), generator=generator, device=device,
+                           dtype=dtype)
+
     def sample(self, obs: torch.Tensor, z: torch.Tensor,
                generator: torch.Generator | None = None,
                bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+        noise = self.sampling_noise(obs.shape[0], generator, obs.device, obs.dtype)
+        return self.sample_from_noise(obs, z, noise, bounds)
+
+    def sample_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
+                          bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+                          ) -> torch.Tensor:
+        """mu + sigma * noise[0], clipped to ``bounds``: [B, o], [B, d], [1, B, a] -> [B, a]."""
         mean, log_std = self._mean_log_std(obs, z)
-        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        action = mean + torch.exp(log_std) * eps
+        action = mean + torch.exp(log_std) * noise[0]
         if bounds is not None:
             action = torch.maximum(torch.minimum(action, bounds[1]), bounds[0])
         return action
@@ -325,6 +340,8 @@ class BreezeModel(nn.Module):
         super().__init__()
         self.z_dim, self.k_eval, self.max_sample_rows = cfg.z_dim, cfg.k_eval, cfg.max_sample_rows
         self.clip_samples = cfg.clip_samples
+        self.compile_act = cfg.compile_act
+        self._compiled: dict[str, Callable[..., torch.Tensor]] = {}  # compile_act's graphs
         self.forward_net = build_forward(cfg, obs_dim, action_dim)
         self.backward_net = build_backward(cfg, obs_dim)
         self.policy = build_policy(cfg, obs_dim, action_dim)  # the EMA target policy
@@ -366,13 +383,50 @@ class BreezeModel(nn.Module):
         """Rejection sampling with the EMA policy: standardised obs [N, o], z [N, d] -> [N, a].
 
         One batched call of N*k rows; larger requests go in chunks of states of at most
-        ``max_sample_rows`` rows.
+        ``max_sample_rows`` rows. Each chunk's draws come first (``policy.sampling_noise``, from
+        ``generator``), then :meth:`select_from_noise`, or its compiled graph with
+        ``compile_act``.
         """
         chunk = max(1, self.max_sample_rows // k)
-        parts = [rejection_sample(self.sample_policy, self.q_value, obs[i:i + chunk],
-                                  z[i:i + chunk], k, generator)
-                 for i in range(0, obs.shape[0], chunk)]
+        select = self._compiled_select(obs.device) if self.compile_act else self.select_from_noise
+        parts = []
+        for i in range(0, obs.shape[0], chunk):
+            rows = obs[i:i + chunk]
+            noise = self.policy.sampling_noise(rows.shape[0] * k, generator, obs.device, obs.dtype)
+            parts.append(select(rows, z[i:i + chunk], noise, k))
         return parts[0] if len(parts) == 1 else torch.cat(parts)
+
+    def select_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
+                          k: int) -> torch.Tensor:
+        """The best of k EMA-policy candidates made from given draws (no randomness, eval mode):
+        standardised obs [N, o], z [N, d], noise [T, N*k, a] -> [N, a]."""
+        bounds = self.action_bounds() if self.clip_samples else None
+        return rejection_sample(
+            lambda o, zz: self.policy.sample_from_noise(o, zz, noise, bounds), self.q_value,
+            obs, z, k)
+
+    def _compiled_select(self, device: torch.device) -> Callable[..., torch.Tensor]:
+        """:meth:`select_from_noise` as one compiled graph (built on first use, per device type).
+
+        CUDA: ``mode="reduce-overhead"`` records the K x T denoising passes and the scoring as a
+        CUDA graph, one launch per call; its outputs live in the graph's memory until the next
+        call, so they are cloned. CPU: inductor's fused kernels.
+        """
+        compiled = self._compiled.get(device.type)
+        if compiled is None:
+            cuda = device.type == "cuda"
+            graph = torch.compile(self.select_from_noise, fullgraph=True, dynamic=False,
+                                  mode="reduce-overhead" if cuda else None)
+
+            def compiled(obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
+                         k: int) -> torch.Tensor:
+                if not cuda:
+                    return graph(obs, z, noise, k)
+                torch.compiler.cudagraph_mark_step_begin()
+                return graph(obs, z, noise, k).clone()
+
+            self._compiled[device.type] = compiled
+        return compiled
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, z: torch.Tensor,
@@ -539,8 +593,8 @@ class BreezeAgent(Agent):
         if cfg.rho_a >= 1.0:
             return next_action
         with self._no_dropout(m.forward_net):
-            best = rejection_sample(m.sample_policy, m.q_value, next_obs, z, cfg.k_train,
-                                    self.generator)  # N x a
+            best = rejection_sample(lambda o, zz: m.sample_policy(o, zz, self.generator),
+                                    m.q_value, next_obs, z, cfg.k_train)  # N x a
         if cfg.rho_a <= 0.0:
             return best
         use_data = torch.rand(next_obs.shape[0], 1, generator=self.generator,

@@ -187,28 +187,47 @@ class DiffusionPolicy(nn.Module):
             per_row = per_row * weights.detach()
         return per_row.mean()
 
+    def sampling_noise(self, rows: int, generator: torch.Generator | None = None,
+                       device: torch.device | None = None,
+                       dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """Every draw of one ancestral sampling call, in the order :meth:`sample` makes them:
+        [T, rows, a]; row 0 is a_T, row j >= 1 the noise added at step i = T - j."""
+        return torch.stack([torch.randn((rows, self.action_dim), generator=generator,
+                                        device=device, dtype=dtype) for _ in range(self.steps)])
+
     def sample(self, obs: torch.Tensor, z: torch.Tensor,
                generator: torch.Generator | None = None,
                bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """DDPM ancestral sampling: obs [B, o], z [B, d] -> actions [B, a].
 
-        a_T ~ N(0, I); for i = T-1..0:
-        a <- (a - beta_i / sqrt(1 - abar_i) eps_hat) / sqrt(alpha_i) [+ sqrt(beta_i) eps, i > 0]
+        The draws (:meth:`sampling_noise`, from ``generator``) come first, then the deterministic
+        loop :meth:`sample_from_noise`: the same numbers as drawing inside the loop, since the
+        network draws nothing in eval mode.
+        """
+        noise = self.sampling_noise(obs.shape[0], generator, obs.device, obs.dtype)
+        return self.sample_from_noise(obs, z, noise, bounds)
+
+    def sample_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
+                          bounds: tuple[torch.Tensor, torch.Tensor] | None = None
+                          ) -> torch.Tensor:
+        """The sampling loop given its draws: obs [B, o], z [B, d], noise [T, B, a] -> [B, a].
+
+        a <- noise[0] (a_T); for i = T-1..0:
+        a <- (a - beta_i / sqrt(1 - abar_i) eps_hat) / sqrt(alpha_i) [+ sqrt(beta_i) noise, i > 0]
         ``bounds`` (low [a], high [a]): clip a to the box after every step (IDQL's clipped
         sampler); ``None``: no clipping. The state and z terms of the network are computed once;
-        the loop has T network calls and no host syncs.
+        the loop has T network calls, no random draws and no host syncs, so it can be compiled
+        or captured as one graph.
         """
-        n, device = obs.shape[0], obs.device
         cond = self.net.condition(obs, z)
         time_feats = self.net.time_features(self.step_index)  # T x th, shared by all rows
-        x = torch.randn((n, self.action_dim), generator=generator, device=device, dtype=obs.dtype)
-        for i in reversed(range(self.steps)):
+        x = noise[0]
+        for j, i in enumerate(reversed(range(self.steps))):
             eps = self.net.denoise(x, time_feats[i:i + 1], cond)
             x = (x - (self.betas[i] / (1.0 - self.alpha_bars[i]).sqrt()) * eps) \
                 / self.alphas[i].sqrt()
             if i > 0:
-                noise = torch.randn(x.shape, generator=generator, device=device, dtype=x.dtype)
-                x = x + self.betas[i].sqrt() * noise
+                x = x + self.betas[i].sqrt() * noise[j + 1]
             if bounds is not None:
                 x = torch.maximum(torch.minimum(x, bounds[1]), bounds[0])
         return x
