@@ -50,7 +50,8 @@ class FBConfig(MethodConfig):
     actor_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # actor's phi(s), phi(s,z)
     actor_hidden_dim: int = 1024  # hidden width of the actor's trunk
     # network layout (normalisation placement, depth of F heads / B / actor trunk, init):
-    # "zero_shot_rl" (the code the paper ran) or "controllable_agent" (networks.LAYOUTS)
+    # "zero_shot_rl" (the code the paper ran) or "controllable_agent"
+    # (zsrl_bench.nets.forward_backward.LAYOUTS)
     arch: str = "zero_shot_rl"
     lr_f: float = 1e-4  # Adam learning rate of F
     lr_b: float = 1e-4  # Adam learning rate of B

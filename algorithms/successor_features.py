@@ -101,7 +101,8 @@ class SFConfig(MethodConfig):
     actor_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # actor's phi(s), phi(s,z)
     actor_hidden_dim: int = 1024  # hidden width of the actor's trunk
     # layout of psi and actor (normalisation placement, depth of heads / actor trunk, init):
-    # "zero_shot_rl" or "controllable_agent" (networks.LAYOUTS; HILP's code uses the latter)
+    # "zero_shot_rl" or "controllable_agent" (zsrl_bench.nets.forward_backward.LAYOUTS; HILP's
+    # code uses the latter)
     arch: str = "zero_shot_rl"
     lr_psi: float = 1e-4  # Adam learning rate of psi
     lr_actor: float = 1e-4  # Adam learning rate of the actor

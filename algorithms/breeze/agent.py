@@ -100,7 +100,8 @@ class BreezeConfig(MethodConfig):
     b_ff_dim: int = 2048  # feed-forward width
     b_dropout: float = 0.1  # dropout
     # --- MLP F and B (fb_enhancement=False: FB's networks) ---
-    # zero-shot-rl's FB layout (networks.LAYOUTS["zero_shot_rl"]), preprocessors as above
+    # zero-shot-rl's FB layout (zsrl_bench.nets.forward_backward.LAYOUTS["zero_shot_rl"]),
+    # preprocessors as above
     mlp_f_hidden_dim: int = 1024  # hidden width of each MLP F head
     mlp_b_hidden_dim: int = 256  # hidden width of the MLP B
     # --- V(s, z) ---

@@ -12,9 +12,9 @@ extracts a policy by advantage-weighted regression on a diffusion model:
   ancestral sampling.
 
 Every random draw takes an explicit ``torch.Generator`` (``None``: the global RNG), so training and
-acting are reproducible. Dropout layers draw from the global RNG (see ``algorithms/breeze.py`` for
-how an agent keeps that reproducible). Shape letters: B = batch, o = obs dim, a = action dim,
-d = z dim, h = hidden width, T = diffusion steps.
+acting are reproducible. Dropout layers draw from the global RNG (see
+``algorithms/breeze/agent.py`` for how an agent keeps that reproducible). Shape letters:
+B = batch, o = obs dim, a = action dim, d = z dim, h = hidden width, T = diffusion steps.
 """
 
 from __future__ import annotations
