@@ -329,9 +329,12 @@ def test_compile_act_equals_eager_within_float_tolerance():
     small = {"diffusion_steps": 2, "policy_blocks": 1, "fb_enhancement": False, "k_eval": 3}
     eager, compiled = make_agent(**small), make_agent(compile_act=True, **small)
     g = torch.Generator().manual_seed(1)
-    obs, z = torch.randn(6, OBS_DIM, generator=g), sqrt_d_normalize(torch.randn(6, 8, generator=g))
-    for _ in range(2):  # the second call reuses the graph
-        expected, got = eager.act(obs, z), compiled.act(obs, z)
+    obs, z = torch.randn(9, OBS_DIM, generator=g), sqrt_d_normalize(torch.randn(9, 8, generator=g))
+    # an evaluation's batch shrinks as episodes end: 9 sizes would pass dynamo's limit of 8
+    # recompiles (a hard error with fullgraph); padded to 16 rows they share one graph
+    for n in (9, 9, 6, 5, 4, 3, 2, 1, 7, 8):
+        expected, got = eager.act(obs[:n], z[:n]), compiled.act(obs[:n], z[:n])
+        assert got.shape == (n, ACTION_DIM)
         assert torch.allclose(got, expected, atol=1e-5), (got - expected).abs().max()
     assert torch.equal(compiled.act_generator.get_state(), eager.act_generator.get_state())
     assert set(compiled.model._compiled) == {"cpu"}

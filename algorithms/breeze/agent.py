@@ -409,22 +409,35 @@ class BreezeModel(nn.Module):
     def _compiled_select(self, device: torch.device) -> Callable[..., torch.Tensor]:
         """:meth:`select_from_noise` as one compiled graph (built on first use, per device type).
 
-        CUDA: ``mode="reduce-overhead"`` records the K x T denoising passes and the scoring as a
-        CUDA graph, one launch per call; its outputs live in the graph's memory until the next
-        call, so they are cloned. CPU: inductor's fused kernels.
+        Shapes are static: a call of N states is padded (zero rows, sliced off again) to the
+        larger of the next power of two and the largest padded size used before for this k, so
+        the shrinking batches of an evaluation whose episodes end at different steps reuse one
+        graph instead of recompiling per size. CUDA: ``mode="reduce-overhead"`` records the
+        K x T denoising passes and the scoring as a CUDA graph, one launch per call; its outputs
+        live in the graph's memory until the next call, so they are cloned. CPU: inductor's fused
+        kernels.
         """
         compiled = self._compiled.get(device.type)
         if compiled is None:
             cuda = device.type == "cuda"
             graph = torch.compile(self.select_from_noise, fullgraph=True, dynamic=False,
                                   mode="reduce-overhead" if cuda else None)
+            padded_rows: dict[int, int] = {}  # k -> the padded state count last used
 
             def compiled(obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
                          k: int) -> torch.Tensor:
+                n = obs.shape[0]
+                rows = max(1 << (n - 1).bit_length(), padded_rows.get(k, 0))
+                padded_rows[k] = rows
+                if rows > n:  # zero states, z's and draws; their actions are discarded
+                    obs = torch.cat([obs, obs.new_zeros(rows - n, obs.shape[1])])
+                    z = torch.cat([z, z.new_zeros(rows - n, z.shape[1])])
+                    noise = torch.cat([noise, noise.new_zeros(
+                        noise.shape[0], (rows - n) * k, noise.shape[2])], dim=1)
                 if not cuda:
-                    return graph(obs, z, noise, k)
+                    return graph(obs, z, noise, k)[:n]
                 torch.compiler.cudagraph_mark_step_begin()
-                return graph(obs, z, noise, k).clone()
+                return graph(obs, z, noise, k)[:n].clone()
 
             self._compiled[device.type] = compiled
         return compiled
