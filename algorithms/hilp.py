@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
+from zsrl_bench.agents.protocol import build_seeded
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.layers import mlp, orthogonal_init_, polyak_update_
@@ -142,9 +143,11 @@ class HILPAgent(SFAgentBase):
         super().__init__(cfg, obs_dim, action_dim, device, seed)
         self.target_phi = copy.deepcopy(self.model.features.phi).requires_grad_(False)
         if not cfg.phi_target_copy_init:
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(seed + 3_000_017)
-                orthogonal_init_(self.target_phi)
+            # initialised on the CPU from the CPU generator, as the other networks: the same
+            # weights on every device, the CUDA generators untouched
+            fresh = build_seeded(seed + 3_000_017,
+                                 lambda: orthogonal_init_(copy.deepcopy(self.target_phi).cpu()))
+            self.target_phi = fresh.to(self.device)
         self._goal_obs: torch.Tensor | None = None  # R x o dataset rows
         self._rows: torch.Tensor | None = None  # T sorted next-state rows of the transitions
         self._episode_end: torch.Tensor | None = None  # T last row of each one's episode

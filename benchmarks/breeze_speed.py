@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import torch
+from torch.autograd import DeviceType
 from torch.profiler import ProfilerActivity, profile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -83,7 +84,10 @@ def profile_split(agent: BreezeAgent, batches: list[Batch],
     split = dict.fromkeys(PHASES, 0.0)
     for event in prof.key_averages():
         name = event.key.removeprefix("breeze/")
-        if event.key.startswith("breeze/") and name in split:
+        # the range's host-side row: on CUDA its device_time_total sums the kernels launched
+        # inside it (CUDA also gets a GPU-side annotation row of the same key: skipped)
+        if (event.key.startswith("breeze/") and name in split
+                and event.device_type == DeviceType.CPU):
             total_us = event.device_time_total if device.type == "cuda" else event.cpu_time_total
             split[name] = total_us / 1e6 / len(batches)
     return split

@@ -68,6 +68,7 @@ def _sync(device: torch.device) -> None:
 
 
 def _timed(fn: Any, device: torch.device) -> float:
+    _sync(device)  # earlier queued GPU work is not charged to fn
     began = time.perf_counter()
     fn()
     _sync(device)
@@ -155,6 +156,7 @@ def bench(cfg: EvalSpeedConfig) -> dict[str, Any]:
     obs = torch.as_tensor(envs.reset(seeds), device=device)
     began = time.perf_counter()
     policy_only(agent, obs, z, 3)  # warm-up: allocator, lazy init, compile_act's compilation
+    _sync(device)
     out["policy_warmup_s"] = time.perf_counter() - began
     out["policy_s"] = _timed(lambda: policy_only(agent, obs, z, steps), device)
     results: list[Any] = []

@@ -71,13 +71,20 @@ def test_update_metrics_are_finite_detached_scalars_that_change_the_model(name):
 
 
 @pytest.mark.parametrize("name", METHODS)
-def test_same_seed_is_bit_identical_and_the_global_rng_is_untouched(name):
+def test_same_seed_is_bit_identical_and_the_global_rng_is_untouched(name, monkeypatch):
     batch = make_batch()
     torch.manual_seed(123)
     expected = torch.rand(3)
     torch.manual_seed(123)
-    agents = [tiny_agent(name, seed=7) for _ in range(2)]
-    metrics = [[agent.update(batch) for _ in range(3)] for agent in agents]
+
+    def reseeds_cuda(*args):
+        raise AssertionError("an agent reseeded the CUDA generators (torch.manual_seed)")
+
+    with monkeypatch.context() as patch:  # fork_rng(devices=[]) would not restore them
+        patch.setattr(torch.cuda, "manual_seed_all", reseeds_cuda)
+        patch.setattr(torch.cuda, "manual_seed", reseeds_cuda)
+        agents = [tiny_agent(name, seed=7) for _ in range(2)]
+        metrics = [[agent.update(batch) for _ in range(3)] for agent in agents]
     assert torch.equal(torch.rand(3), expected)  # init and updates left the global RNG alone
     for p, q in zip(tensors_of(agents[0].state_dict()), tensors_of(agents[1].state_dict()),
                     strict=True):
@@ -108,6 +115,33 @@ def test_save_load_gives_identical_actions_and_next_update(name):
     for p, q in zip(tensors_of(agent.state_dict()), tensors_of(restored.state_dict()),
                     strict=True):
         assert torch.equal(p, q)
+
+
+CPU_GENERATOR_BYTES = torch.Generator().get_state().numel()  # CUDA's Philox state: 16 bytes
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_checkpoint_from_another_device_loads_weights_and_keeps_fresh_generators(name):
+    """A checkpoint written on CUDA, re-evaluated on the CPU: the weights load, and generator
+    states of the other device's size are skipped (set_state would refuse them)."""
+    batch = make_batch()
+    agent = tiny_agent(name, seed=1)
+    agent.update(batch)
+    state = roundtrip(agent.state_dict())
+    rng_keys = [k for k, v in state.items() if isinstance(v, torch.Tensor)
+                and v.dtype == torch.uint8 and v.numel() == CPU_GENERATOR_BYTES]
+    assert "generator" in rng_keys
+    for key in rng_keys:  # as saved by a CUDA agent
+        state[key] = torch.zeros(16, dtype=torch.uint8)
+    restored = tiny_agent(name, seed=99, stats=False)
+    fresh = restored.generator.get_state()
+    restored.load_state_dict(state)
+    assert torch.equal(restored.generator.get_state(), fresh)
+    for p, q in zip(tensors_of(agent.model.state_dict()), tensors_of(restored.model.state_dict()),
+                    strict=True):
+        assert torch.equal(p, q)
+    z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch))).expand(len(batch), -1)
+    assert restored.act(batch.obs, z).shape == (len(batch), ACTION_DIM)
 
 
 @pytest.mark.parametrize("name", METHODS)

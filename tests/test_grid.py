@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -149,6 +150,37 @@ def test_two_concurrent_launches_train_each_cell_once(grid_file: Path, tmp_path:
         assert record.read_meta()["status"] == "finished"
         steps = [r["step"] for r in record.read_rows(record.train_path)]
         assert steps == ["5", "10"]  # written once, not interleaved by two trainers
+
+
+def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
+                                                               monkeypatch) -> None:
+    """device=cuda cells: each worker slot's process sees one GPU of CUDA_VISIBLE_DEVICES, so
+    two cells never share a GPU at once; their configs keep device=cuda."""
+    import zsrl_bench.launch.runner as runner
+
+    grid = tmp_path / "gpu.yaml"
+    grid.write_text(GRID.replace("methods: [fb, not_a_method]", "methods: [fb]")
+                    .replace("seeds: [0, 1]", "seeds: [0, 1, 2, 3]") + "  device: cuda\n")
+    grid_cells = cells(load_grid(str(grid)), str(tmp_path / "results"), str(tmp_path))
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "5,7")
+    lock, running, seen = threading.Lock(), set(), []
+
+    def fake_call(argv, stdout, stderr, env):
+        gpu = env["CUDA_VISIBLE_DEVICES"]
+        with lock:
+            assert gpu not in running, f"GPU {gpu} given to two cells at once"
+            running.add(gpu)
+            seen.append(gpu)
+        time.sleep(0.2)
+        with lock:
+            running.remove(gpu)
+        assert "device=cuda" in argv
+        return 0
+
+    monkeypatch.setattr(runner.subprocess, "call", fake_call)
+    counts = launch_local(grid_cells, workers=2, say=lambda _: None)
+    assert counts["finished"] == 4
+    assert sorted(seen) == ["5", "5", "7", "7"]
 
 
 def test_status_lists_states(grid_file: Path, tmp_path: Path, data_root: Path,

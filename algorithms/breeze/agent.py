@@ -34,7 +34,7 @@ from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBac
 from algorithms.breeze.diffusion import DiffusionPolicy
 from algorithms.breeze.hparams import breeze_hparams
 from zsrl_bench.agents import losses
-from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.agents.protocol import Agent, MethodConfig, restore_generator
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import LAYOUTS, ForwardNet, StateEmbedding
@@ -488,12 +488,15 @@ class BreezeAgent(Agent):
         self.device = torch.device(device)
         self.z_dim = cfg.z_dim
         cuda = [self.device] if self.device.type == "cuda" else []
-        with torch.random.fork_rng(devices=cuda):
-            torch.manual_seed(seed)
+        with torch.random.fork_rng(devices=cuda):  # only this agent's generators are seeded
+            torch.default_generator.manual_seed(seed)  # networks are built on the CPU
             model = BreezeModel(cfg, obs_dim, action_dim)
             value_net = orthogonal_init_(mlp(obs_dim + cfg.z_dim, list(cfg.v_hidden_dims), 1,
                                              layernorm_tanh_first=True))
-            torch.manual_seed(seed + 2_000_003)
+            if cuda:
+                torch.cuda.default_generators[self._cuda_index()].manual_seed(seed + 2_000_003)
+            else:
+                torch.default_generator.manual_seed(seed + 2_000_003)
             self._dropout_state = self._global_rng_state()
         self.model = model.to(self.device)
         self.value_net = value_net.to(self.device).eval()
@@ -533,6 +536,9 @@ class BreezeAgent(Agent):
         self.online_policy.compile_networks()
 
     # ------------------------------------------------------------ RNG and train/eval modes
+
+    def _cuda_index(self) -> int:
+        return self.device.index if self.device.index is not None else torch.cuda.current_device()
 
     def _global_rng_state(self) -> torch.Tensor:
         if self.device.type == "cuda":
@@ -777,5 +783,7 @@ class BreezeAgent(Agent):
         super().load_state_dict(state)
         if self.fb_scheduler is not None:
             self.fb_scheduler.load_state_dict(state["fb_scheduler"])
-        self.act_generator.set_state(state["act_generator"].to("cpu", torch.uint8))
-        self._dropout_state = state["dropout_rng"].to("cpu", torch.uint8)
+        restore_generator(self.act_generator, state["act_generator"])
+        dropout = state["dropout_rng"].to("cpu", torch.uint8)
+        if dropout.numel() == self._dropout_state.numel():  # saved on this kind of device
+            self._dropout_state = dropout

@@ -45,10 +45,27 @@ class MethodConfig:
 
 def build_seeded(seed: int, build: Callable[[], M]) -> M:
     """``build()`` with the CPU global RNG seeded by ``seed``, then restored (network init that
-    leaves the caller's RNG untouched)."""
+    leaves the caller's RNG untouched). Only the CPU generator is seeded (``torch.manual_seed``
+    would also reseed every CUDA generator, which ``fork_rng(devices=[])`` does not restore), so
+    ``build`` must create its tensors on the CPU."""
     with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+        torch.default_generator.manual_seed(seed)
         return build()
+
+
+def restore_generator(generator: torch.Generator, state: torch.Tensor) -> bool:
+    """Set ``generator`` to a saved ``state`` if it was saved on the same kind of device.
+
+    Generator states are device-specific (CPU Mersenne Twister: 5056 bytes; CUDA Philox: 16), so
+    a checkpoint trained on CUDA and re-evaluated on the CPU (or the reverse) keeps the freshly
+    seeded generator: its draws restart from the seed instead of continuing the saved stream.
+    ``state`` may have been moved by ``map_location``; returns whether it was restored.
+    """
+    state = state.to("cpu", torch.uint8)
+    if state.numel() != generator.get_state().numel():
+        return False
+    generator.set_state(state)
+    return True
 
 
 class Agent(abc.ABC):
@@ -146,8 +163,7 @@ class Agent(abc.ABC):
         for name in self.state_attributes:
             getattr(self, name).load_state_dict(state[name])
         if "generator" in state:
-            # generator states are CPU byte tensors, whatever map_location moved them to
-            self.generator.set_state(state["generator"].to("cpu", torch.uint8))
+            restore_generator(self.generator, state["generator"])
 
 
 @torch.no_grad()

@@ -245,7 +245,8 @@ class ExplorationAgent(CollectionPolicy):
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
         in_dim = spec.obs_dim + self.meta_dim
         with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(init_seed))  # network init depends on (seed, policy) only
+            # network init depends on (seed, policy) only; the CPU generator alone is seeded
+            torch.default_generator.manual_seed(int(init_seed))
             self.actor = self.add_module("actor", Actor(in_dim, spec.action_dim, cfg.hidden_dim))
             self.critic = self.add_module(
                 "critic", Critic(in_dim, spec.action_dim, cfg.hidden_dim, self.critic_out_dim))

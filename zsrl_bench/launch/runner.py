@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import queue
 import subprocess
 import sys
 import threading
@@ -73,10 +74,31 @@ def threads_per_worker(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // max(workers, 1))
 
 
-def run_cell_subprocess(cell: Cell, threads: int) -> tuple[Cell, int, float]:
-    """Run one cell as ``python -m zsrl_bench.cli train ...``; output goes to its train.log."""
+def visible_gpus(cells: Sequence[Cell]) -> list[str]:
+    """The GPUs that local workers spread ``device=cuda`` cells over: the entries of
+    ``CUDA_VISIBLE_DEVICES`` when it is set, else every GPU torch sees; [] when no cell trains
+    on plain ``cuda`` (``cuda:<i>`` cells keep the device they name)."""
+    if not any(str(c.config.device) == "cuda" for c in cells):
+        return []
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if visible is not None:
+        return [gpu.strip() for gpu in visible.split(",") if gpu.strip()]
+    import torch
+
+    return [str(i) for i in range(torch.cuda.device_count())]
+
+
+def run_cell_subprocess(cell: Cell, threads: int,
+                        gpu: str | None = None) -> tuple[Cell, int, float]:
+    """Run one cell as ``python -m zsrl_bench.cli train ...``; output goes to its train.log.
+
+    ``gpu``: for a ``device=cuda`` cell, the one GPU the process sees (``CUDA_VISIBLE_DEVICES``),
+    so parallel workers do not all land on GPU 0; the cell's config keeps ``device=cuda``.
+    """
     cell.run_dir.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    if gpu is not None and str(cell.config.device) == "cuda":
+        env["CUDA_VISIBLE_DEVICES"] = gpu
     began = time.perf_counter()
     with (cell.run_dir / "train.log").open("a") as log:
         code = subprocess.call([sys.executable, "-m", "zsrl_bench.cli", "train", *cell.argv(),
@@ -233,14 +255,20 @@ def launch_local(cells: Sequence[Cell], workers: int,
         f"finished, {counts['skipped_running']} running elsewhere (each cell's output: "
         f"<run_dir>/train.log)")
     threads = threads_per_worker(workers)
+    gpus = visible_gpus(todo)
+    slots: queue.SimpleQueue[int] = queue.SimpleQueue()  # worker slot i runs on GPU i (mod count)
+    for slot in range(max(1, workers)):
+        slots.put(slot)
     with ProgressBoard(say, progress_every, live) as board, \
             ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
 
         def run(cell: Cell) -> tuple[Cell, int, float]:
             board.started(cell)
+            slot = slots.get()
             try:
-                return run_cell_subprocess(cell, threads)
+                return run_cell_subprocess(cell, threads, gpus[slot % len(gpus)] if gpus else None)
             finally:
+                slots.put(slot)
                 board.finished(cell)
 
         futures = [pool.submit(run, cell) for cell in todo]

@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from zsrl_bench.agents import registry
-from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.agents.protocol import Agent, MethodConfig, restore_generator
 from zsrl_bench.core.atomic import atomic_open, write_json
 from zsrl_bench.core.config import ConfigError, build, check_counts, to_dict
 from zsrl_bench.core.errors import RunFailed, UserError
@@ -176,9 +176,12 @@ class Trainer:
         path = self.record.checkpoint_path
         if not path.is_file():
             return 0
-        state = torch.load(path, map_location=self.device, weights_only=False)
+        # on the CPU: load_state_dict copies weights and optimizer state to their parameters'
+        # devices, while Adam's step counters stay on the CPU (on the device they would cost a
+        # host sync per parameter in every update)
+        state = torch.load(path, map_location="cpu", weights_only=False)
         self.agent.load_state_dict(state["agent"])
-        self.generator.set_state(state["generator"].cpu())  # generator states live on the CPU
+        restore_generator(self.generator, state["generator"])
         return int(state["step"])
 
     def infer_z(self) -> dict[str, torch.Tensor]:
