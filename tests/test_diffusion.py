@@ -138,7 +138,6 @@ def test_sample_shape_and_generator_determinism():
     assert a.shape == (7, 2) and torch.equal(a, b) and not torch.equal(a, c)
 
 
-
 def test_sample_draws_in_the_order_of_the_interleaved_loop():
     """sample = sample_from_noise(sampling_noise(...)): bit-equal to DDPM sampling that draws a_T
     and each step's noise inside the loop, so splitting draws from the loop changed nothing."""

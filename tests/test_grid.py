@@ -171,7 +171,9 @@ def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
             assert gpu not in running, f"GPU {gpu} given to two cells at once"
             running.add(gpu)
             seen.append(gpu)
-        time.sleep(0.2)
+        # seed 0 runs long: the free slot (GPU 7) takes seeds 1-3 one after another, which a
+        # GPU chosen by cell index would get wrong
+        time.sleep(0.6 if "seed=0" in argv else 0.1)
         with lock:
             running.remove(gpu)
         assert "device=cuda" in argv
@@ -180,7 +182,7 @@ def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
     monkeypatch.setattr(runner.subprocess, "call", fake_call)
     counts = launch_local(grid_cells, workers=2, say=lambda _: None)
     assert counts["finished"] == 4
-    assert sorted(seen) == ["5", "5", "7", "7"]
+    assert sorted(seen) == ["5", "7", "7", "7"]
 
 
 def test_status_lists_states(grid_file: Path, tmp_path: Path, data_root: Path,

@@ -201,6 +201,9 @@ class BreezeConfig(MethodConfig):
         return breeze_hparams(domain, dataset, regime)
 
 
+MIN_PADDED_STATES = 16  # compile_act's smallest bucket of states per call
+
+
 # ---------------------------------------------------------------- pure loss pieces
 
 
@@ -394,13 +397,14 @@ class BreezeModel(nn.Module):
         for i in range(0, obs.shape[0], chunk):
             rows = obs[i:i + chunk]
             noise = self.policy.sampling_noise(rows.shape[0] * k, generator, obs.device, obs.dtype)
-            parts.append(select(rows, z[i:i + chunk], noise, k))
+            parts.append(select(rows, z[i:i + chunk], noise, k, chunk))
         return parts[0] if len(parts) == 1 else torch.cat(parts)
 
     def select_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
-                          k: int) -> torch.Tensor:
+                          k: int, chunk: int | None = None) -> torch.Tensor:
         """The best of k EMA-policy candidates made from given draws (no randomness, eval mode):
-        standardised obs [N, o], z [N, d], noise [T, N*k, a] -> [N, a]."""
+        standardised obs [N, o], z [N, d], noise [T, N*k, a] -> [N, a]. ``chunk`` (the most
+        states per call) only matters to the compiled version's padding."""
         bounds = self.action_bounds() if self.clip_samples else None
         return rejection_sample(
             lambda o, zz: self.policy.sample_from_noise(o, zz, noise, bounds), self.q_value,
@@ -409,26 +413,25 @@ class BreezeModel(nn.Module):
     def _compiled_select(self, device: torch.device) -> Callable[..., torch.Tensor]:
         """:meth:`select_from_noise` as one compiled graph (built on first use, per device type).
 
-        Shapes are static: a call of N states is padded (zero rows, sliced off again) to the
-        larger of the next power of two and the largest padded size used before for this k, so
-        the shrinking batches of an evaluation whose episodes end at different steps reuse one
-        graph instead of recompiling per size. CUDA: ``mode="reduce-overhead"`` records the
-        K x T denoising passes and the scoring as a CUDA graph, one launch per call; its outputs
-        live in the graph's memory until the next call, so they are cloned. CPU: inductor's fused
-        kernels.
+        Shapes are static: a call of N states is padded with zero rows (sliced off again) to a
+        bucket that depends on the call alone, min(max(16, next power of two >= N), chunk), so
+        the shrinking batches of an evaluation whose episodes end at different steps share a
+        few graphs instead of recompiling per size (dynamo's limit is 8 per function), padding
+        never passes ``max_sample_rows``, and a resumed run pads as an uninterrupted one.
+        CUDA: ``mode="reduce-overhead"`` records the K x T denoising passes and the scoring as a
+        CUDA graph, one launch per call; its outputs live in the graph's memory until the next
+        call, so they are cloned. CPU: inductor's fused kernels.
         """
         compiled = self._compiled.get(device.type)
         if compiled is None:
             cuda = device.type == "cuda"
             graph = torch.compile(self.select_from_noise, fullgraph=True, dynamic=False,
                                   mode="reduce-overhead" if cuda else None)
-            padded_rows: dict[int, int] = {}  # k -> the padded state count last used
 
             def compiled(obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
-                         k: int) -> torch.Tensor:
+                         k: int, chunk: int) -> torch.Tensor:
                 n = obs.shape[0]
-                rows = max(1 << (n - 1).bit_length(), padded_rows.get(k, 0))
-                padded_rows[k] = rows
+                rows = max(n, min(max(MIN_PADDED_STATES, 1 << (n - 1).bit_length()), chunk))
                 if rows > n:  # zero states, z's and draws; their actions are discarded
                     obs = torch.cat([obs, obs.new_zeros(rows - n, obs.shape[1])])
                     z = torch.cat([z, z.new_zeros(rows - n, z.shape[1])])

@@ -201,8 +201,9 @@ class DiffusionPolicy(nn.Module):
         """DDPM ancestral sampling: obs [B, o], z [B, d] -> actions [B, a].
 
         The draws (:meth:`sampling_noise`, from ``generator``) come first, then the deterministic
-        loop :meth:`sample_from_noise`: the same numbers as drawing inside the loop, since the
-        network draws nothing in eval mode.
+        loop :meth:`sample_from_noise`: the same numbers as drawing inside the loop, since nothing
+        else in the loop draws from ``generator`` (dropout, in train mode, draws from the global
+        RNG; with ``generator=None`` in train mode the two would share one stream).
         """
         noise = self.sampling_noise(obs.shape[0], generator, obs.device, obs.dtype)
         return self.sample_from_noise(obs, z, noise, bounds)

@@ -177,11 +177,13 @@ class Trainer:
         if not path.is_file():
             return 0
         # on the CPU: load_state_dict copies weights and optimizer state to their parameters'
-        # devices, while Adam's step counters stay on the CPU (on the device they would cost a
-        # host sync per parameter in every update)
+        # devices, while non-fused Adam's step counters stay on the CPU (on the device they
+        # would cost a host sync per parameter in every update)
         state = torch.load(path, map_location="cpu", weights_only=False)
         self.agent.load_state_dict(state["agent"])
-        restore_generator(self.generator, state["generator"])
+        if not restore_generator(self.generator, state["generator"]):
+            print(f"note: {path} was written on another device type than {self.device}; "
+                  f"weights loaded, random generators start from the seed")
         return int(state["step"])
 
     def infer_z(self) -> dict[str, torch.Tensor]:
