@@ -141,13 +141,14 @@ class HILPAgent(SFAgentBase):
         if not 0.0 <= cfg.goal_future < 1.0:
             raise ValueError(f"goal_future={cfg.goal_future}: must be in [0, 1)")
         super().__init__(cfg, obs_dim, action_dim, device, seed)
-        self.target_phi = copy.deepcopy(self.model.features.phi).requires_grad_(False)
-        if not cfg.phi_target_copy_init:
-            # initialised on the CPU from the CPU generator, as the other networks: the same
+        phi = self.model.features.phi
+        if cfg.phi_target_copy_init:
+            self.target_phi = copy.deepcopy(phi)
+        else:  # initialised on the CPU from the CPU generator, as the other networks: the same
             # weights on every device, the CUDA generators untouched
-            fresh = build_seeded(seed + 3_000_017,
-                                 lambda: orthogonal_init_(copy.deepcopy(self.target_phi).cpu()))
-            self.target_phi = fresh.to(self.device)
+            self.target_phi = build_seeded(seed + 3_000_017, lambda: orthogonal_init_(
+                copy.deepcopy(phi).cpu())).to(self.device)
+        self.target_phi.requires_grad_(False)
         self._goal_obs: torch.Tensor | None = None  # R x o dataset rows
         self._rows: torch.Tensor | None = None  # T sorted next-state rows of the transitions
         self._episode_end: torch.Tensor | None = None  # T last row of each one's episode
