@@ -46,6 +46,7 @@ def test_run_record_schema(walker_root: Path, tmp_path: Path) -> None:
     for key in ("git_commit", "packages", "device", "dataset_id", "dataset_size", "started",
                 "ended", "algorithm", "domain", "dataset", "regime", "seed"):
         assert key in meta, key
+    assert meta["torch_threads"] == torch.get_num_threads()
     assert meta["packages"]["torch"] == torch.__version__
     assert meta["dataset_size"]["episodes"] == 2 and meta["dataset_size"]["transitions"] == 1998
     config = yaml.safe_load((run / "config.yaml").read_text())

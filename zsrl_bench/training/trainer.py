@@ -227,6 +227,7 @@ class Trainer:
                            domain=cfg.domain, dataset=cfg.dataset, source=cfg.source,
                            regime=regime(cfg), seed=cfg.seed, **source_state(),
                            packages=package_versions(), device=str(self.device),
+                           torch_threads=torch.get_num_threads(),
                            dataset_id=dataset_fingerprint(self.dataset.raw),
                            dataset_path=str(self.dataset_path),
                            dataset_size=self.dataset.describe(), preset=cfg.preset, error=None,
