@@ -34,7 +34,12 @@ from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBac
 from algorithms.breeze.diffusion import DiffusionPolicy
 from algorithms.breeze.hparams import breeze_hparams
 from zsrl_bench.agents import losses
-from zsrl_bench.agents.protocol import Agent, MethodConfig, restore_generator
+from zsrl_bench.agents.protocol import (
+    Agent,
+    MethodConfig,
+    matching_rng_state,
+    restore_generator,
+)
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import LAYOUTS, ForwardNet, StateEmbedding
@@ -431,7 +436,7 @@ class BreezeModel(nn.Module):
             def compiled(obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
                          k: int, chunk: int) -> torch.Tensor:
                 n = obs.shape[0]
-                rows = max(n, min(max(MIN_PADDED_STATES, 1 << (n - 1).bit_length()), chunk))
+                rows = min(max(MIN_PADDED_STATES, 1 << (n - 1).bit_length()), chunk)  # >= n
                 if rows > n:  # zero states, z's and draws; their actions are discarded
                     obs = torch.cat([obs, obs.new_zeros(rows - n, obs.shape[1])])
                     z = torch.cat([z, z.new_zeros(rows - n, z.shape[1])])
@@ -787,6 +792,6 @@ class BreezeAgent(Agent):
         if self.fb_scheduler is not None:
             self.fb_scheduler.load_state_dict(state["fb_scheduler"])
         restore_generator(self.act_generator, state["act_generator"])
-        dropout = state["dropout_rng"].to("cpu", torch.uint8)
-        if dropout.numel() == self._dropout_state.numel():  # saved on this kind of device
+        dropout = matching_rng_state(state["dropout_rng"], self._dropout_state)
+        if dropout is not None:
             self._dropout_state = dropout

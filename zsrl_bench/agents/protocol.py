@@ -53,19 +53,26 @@ def build_seeded(seed: int, build: Callable[[], M]) -> M:
         return build()
 
 
-def restore_generator(generator: torch.Generator, state: torch.Tensor) -> bool:
-    """Set ``generator`` to a saved ``state`` if it was saved on the same kind of device.
+def matching_rng_state(saved: torch.Tensor, current: torch.Tensor) -> torch.Tensor | None:
+    """``saved`` as a CPU byte tensor if it is an RNG state of the same kind of device as
+    ``current``, else None.
 
-    Generator states are device-specific (CPU Mersenne Twister: 5056 bytes; CUDA Philox: 16), so
-    a checkpoint trained on CUDA and re-evaluated on the CPU (or the reverse) keeps the freshly
-    seeded generator: its draws restart from the seed instead of continuing the saved stream.
-    ``state`` may have been moved by ``map_location``; returns whether it was restored.
+    RNG states are device-specific (CPU Mersenne Twister: 5056 bytes; CUDA Philox: 16), so a
+    checkpoint trained on CUDA and re-evaluated on the CPU (or the reverse) keeps the freshly
+    seeded state: its draws restart from the seed instead of continuing the saved stream.
+    ``saved`` may have been moved by ``map_location``.
     """
-    state = state.to("cpu", torch.uint8)
-    if state.numel() != generator.get_state().numel():
-        return False
-    generator.set_state(state)
-    return True
+    saved = saved.to("cpu", torch.uint8)
+    return saved if saved.numel() == current.numel() else None
+
+
+def restore_generator(generator: torch.Generator, state: torch.Tensor) -> bool:
+    """Set ``generator`` to a saved ``state`` saved on the same kind of device
+    (:func:`matching_rng_state`); returns whether it was restored."""
+    matching = matching_rng_state(state, generator.get_state())
+    if matching is not None:
+        generator.set_state(matching)
+    return matching is not None
 
 
 class Agent(abc.ABC):
