@@ -1,13 +1,20 @@
-"""The fixed reward-inference set: 10,000 labelled transitions per task, drawn once.
+"""The reward-inference set: 10,000 labelled transitions per task, drawn once per run.
 
 Rewards are those of the *next* state (physics row r of transition r), never across an episode
-boundary (every transition lies inside one episode by construction). The draw uses its own seed,
-independent of the run seed, so every method and seed infers z from the same samples.
+boundary (every transition lies inside one episode by construction). The draw's seed is the
+run's seed by default, as zero-shot-rl, BREEZE and HILP draw it (``reward_set_seed=None``); a
+fixed ``reward_set_seed`` gives every method and seed the same samples (this project's rule
+before, seed 0).
+
+With ``resimulate`` (the ``replicate_unscaled_actions`` switch) each sample is re-simulated as
+zero-shot-rl's ``process_timesteps`` does: from the stored state before the transition, one
+control step with the stored action given to the actuators unscaled, pairing the re-simulated
+next observation with the rewards of the re-simulated next state.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +23,9 @@ import torch
 from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.data.dataset import OfflineDataset
 from zsrl_bench.data.relabel import PhysicsRewarder, load_rewards
+from zsrl_bench.envs import get_domain
 
-REWARD_SET_SEED = 0
+REWARD_SET_SEED = 0  # the fixed draw's seed (reward_set_seed=0: this project's former rule)
 
 
 def reward_set_rows(dataset: OfflineDataset, size: int = REWARD_SET_SIZE,
@@ -29,24 +37,50 @@ def reward_set_rows(dataset: OfflineDataset, size: int = REWARD_SET_SIZE,
 
 
 def reward_sets(dataset: OfflineDataset, dataset_path: Path, domain: str, tasks: Sequence[str],
-                size: int = REWARD_SET_SIZE, seed: int = REWARD_SET_SEED
+                size: int = REWARD_SET_SIZE, seed: int = REWARD_SET_SEED,
+                reward_of: Mapping[str, str] | None = None, resimulate: bool = False
                 ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
     """{task: (next_obs [n, o], rewards [n])} on the dataset's device.
 
     Rewards come from the relabeled reward files when they exist, else from the stored physics.
+    ``reward_of``: {task: the task whose reward labels it} (default: itself; the
+    ``replicate_jaco_top_right`` switch maps reach_top_right to reach_bottom_right).
+    ``resimulate``: re-simulated samples with unscaled actions (see the module doc).
     """
+    reward_of = dict(reward_of or {})
+    sources = {task: reward_of.get(task, task) for task in tasks}
     rows = reward_set_rows(dataset, size, seed)
-    next_obs = dataset.observations[torch.as_tensor(rows, device=dataset.device)]
-    out: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+    device = dataset.device
+    if resimulate:
+        next_obs_np, computed = _resimulated(dataset, domain, rows)
+        next_obs = torch.as_tensor(next_obs_np, device=device)
+        return {task: (next_obs, torch.as_tensor(computed[sources[task]].astype(np.float32),
+                                                 device=device)) for task in tasks}
+    next_obs = dataset.observations[torch.as_tensor(rows, device=device)]
+    labels: dict[str, torch.Tensor] = {}
     missing = []
-    for task in tasks:
-        stored = load_rewards(dataset_path, dataset.raw.files, task)
+    for source in dict.fromkeys(sources.values()):
+        stored = load_rewards(dataset_path, dataset.raw.files, source)
         if stored is None:
-            missing.append(task)
+            missing.append(source)
         else:
-            out[task] = (next_obs, torch.as_tensor(stored[rows], device=dataset.device))
+            labels[source] = torch.as_tensor(stored[rows], device=device)
     if missing:
         computed = PhysicsRewarder(domain)(np.asarray(dataset.raw.physics[rows]), missing)
-        for task in missing:
-            out[task] = (next_obs, torch.as_tensor(computed[task], device=dataset.device))
-    return {task: out[task] for task in tasks}
+        for source in missing:
+            labels[source] = torch.as_tensor(computed[source], device=device)
+    return {task: (next_obs, labels[sources[task]]) for task in tasks}
+
+
+def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Re-simulated (next obs [n, o], {task: rewards [n]}) of the transitions ending at ``rows``:
+    from physics row r - 1 (same episode: r is never an episode's first row) with action r."""
+    from zsrl_bench.envs.batch import EnvBatch  # noqa: PLC0415 (MuJoCo only when asked)
+
+    envs = EnvBatch(domain, [get_domain(domain).spec.tasks[0]], scale_actions=False)
+    try:
+        raw = dataset.raw
+        return envs.resimulate(np.asarray(raw.physics[rows - 1]), np.asarray(raw.actions[rows]))
+    finally:
+        envs.close()

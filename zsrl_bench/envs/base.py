@@ -60,7 +60,11 @@ class DomainEnv:
 
     ``step`` takes an action [a] in [-1, 1] and returns (obs [o] float32, reward, done).
     ``physics_state`` returns ``physics.get_state()`` [p] float64, as ExORL stores it.
+    ``scale_actions = False`` passes actions to the physics as given, unclipped (the
+    ``replicate_unscaled_actions`` switch: zero-shot-rl's and BREEZE's evaluation).
     """
+
+    scale_actions: bool = True
 
     def __init__(self, dm_env: Any, spec: DomainSpec, obs_keys: Sequence[str] | None = None):
         self._env = dm_env
@@ -93,7 +97,9 @@ class DomainEnv:
         return flatten_observation(time_step.observation, self._obs_keys)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]:
-        time_step = self._env.step(self.scale_action(action))
+        control = (self.scale_action(action) if self.scale_actions
+                   else np.asarray(action, dtype=np.float64))
+        time_step = self._env.step(control)
         obs = flatten_observation(time_step.observation, self._obs_keys)
         return obs, float(time_step.reward or 0.0), bool(time_step.last())
 

@@ -154,12 +154,22 @@ class EnvBatch:
     and ``substeps`` its physics steps per control step.
     """
 
-    def __init__(self, domain: str, tasks: Sequence[str], lean: bool = True, workers: int = 1):
+    def __init__(self, domain: str, tasks: Sequence[str], lean: bool = True, workers: int = 1,
+                 reward_tasks: Sequence[str] | None = None, scale_actions: bool = True):
         from zsrl_bench.envs import get_domain, make_env
 
         self.domain = get_domain(domain)
         self.tasks = list(tasks)
-        self.envs: list[DomainEnv] = [make_env(domain, task, 0) for task in self.tasks]
+        # the task whose reward scores each environment (replication.reward_tasks), and that
+        # builds it: jaco's tasks differ in the target alone, which is not observed
+        self.reward_tasks = list(reward_tasks) if reward_tasks is not None else self.tasks
+        if len(self.reward_tasks) != len(self.tasks):
+            raise ValueError(f"{len(self.reward_tasks)} reward tasks for {len(self.tasks)} "
+                             f"environments")
+        self.scale_actions = scale_actions
+        self.envs: list[DomainEnv] = [make_env(domain, task, 0) for task in self.reward_tasks]
+        for env in self.envs:
+            env.scale_actions = scale_actions
         self.lean = lean and domain in LEAN_DOMAINS
         self._steps = np.zeros(len(self.envs), dtype=np.int64)
         if workers < 1:
@@ -193,7 +203,7 @@ class EnvBatch:
         self._rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
         self._low, self._high = env._low, env._high
         task_names = list(self.domain.spec.tasks)
-        self._task_index = np.array([task_names.index(t) for t in self.tasks])
+        self._task_index = np.array([task_names.index(t) for t in self.reward_tasks])
 
     def _bind_physics(self) -> None:
         """(MjModel, MjData) of every environment, looked up once per reset, not per step."""
@@ -219,8 +229,7 @@ class EnvBatch:
             results = [self.envs[i].step(a) for i, a in zip(index, actions, strict=True)]
             obs, rewards, done = zip(*results, strict=True)
             return np.stack(obs), np.asarray(rewards, dtype=np.float64), np.asarray(done)
-        scaled = self._low + (np.clip(actions.astype(np.float64), -1.0, 1.0) + 1.0) * 0.5 * (
-            self._high - self._low)
+        scaled = self._controls(actions)
         index = np.asarray(index)
         if self._pool is None or len(index) < 2:
             obs, inputs = self._step_chunk(scaled, index)
@@ -240,6 +249,44 @@ class EnvBatch:
         else:
             done = self._steps[index] >= self.domain.spec.episode_length
         return obs.astype(np.float32), rewards, done
+
+    def _controls(self, actions: np.ndarray) -> np.ndarray:
+        """Actuator controls [k, a] float64 of actions [k, a] in [-1, 1]: scaled to the ranges
+        (ExORL's action-scale wrapper), or as given when ``scale_actions`` is off."""
+        actions = np.asarray(actions, dtype=np.float64)
+        if not self.scale_actions:
+            return actions
+        return self._low + (np.clip(actions, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
+
+    def resimulate(self, states: np.ndarray, actions: np.ndarray
+                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """One control step from each stored physics state [n, p] with its action [n, a] (scaled
+        or not, as the batch steps): (next obs [n, o] float32, {task: rewards [n] float64} for
+        every task of the domain). zero-shot-rl's reward inference, on environment 0's physics:
+        set the state, recompute derived quantities (``mj_forward``), set the control, step;
+        the step counter and episode end are not touched (no hidden reset).
+        """
+        if not self.lean:
+            raise ValueError(f"resimulate needs the lean stepping path; domain "
+                             f"{self.domain.spec.name} has none")
+        env = self.envs[0]
+        physics = env.physics
+        model, data = self.mujoco_pairs[0]
+        controls = self._controls(actions)
+        obs, inputs = [], []
+        for state, control in zip(np.asarray(states, np.float64), controls, strict=True):
+            physics.set_state(state)
+            mujoco.mj_forward(model, data)
+            o, r = self._step_chunk(control[None], np.array([0]))
+            obs.append(o[0])
+            inputs.append(r[0])
+        names = self.domain.spec.tasks
+        if not obs:
+            return (np.zeros((0, self.domain.spec.obs_dim), np.float32),
+                    {t: np.zeros(0) for t in names})
+        by_task = self.domain.rewards_from_inputs(np.stack(inputs))
+        return (np.stack(obs).astype(np.float32),
+                {t: np.asarray(by_task[t], dtype=np.float64) for t in names})
 
     def _step_chunk(self, scaled: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Physics of environments ``index`` with scaled controls [k, a]: (obs [k, o] float64,

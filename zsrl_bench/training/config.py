@@ -6,14 +6,16 @@ without importing torch.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from zsrl_bench.core.config import check_counts, option
+from zsrl_bench.core.config import ConfigError, check_counts, option
 from zsrl_bench.core.paths import data_root_option, results_root, results_root_option
 from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.records.runs import regime_name
+from zsrl_bench.training.replication import check_switches
 
 
 @dataclass
@@ -34,6 +36,18 @@ class TrainConfig:
     max_episodes: int | None = option(None, "keep only the first N sorted episodes")
     tasks: list[str] = option(help="evaluation tasks; default: the domain's four", factory=list)
     reward_set_size: int = option(REWARD_SET_SIZE, "labelled samples for z inference per task")
+    reward_set_seed: int | None = option(None, "seed of the reward-inference draw; None: the "
+                                               "run's seed (as the references); 0: one draw "
+                                               "for every run (this project's former rule)")
+    replicate_jaco_top_right: bool = option(False, "jaco: score reach_top_right (and infer its "
+                                                   "z) with reach_bottom_right's target, as "
+                                                   "zero-shot-rl's and BREEZE's code do")
+    replicate_unscaled_actions: bool = option(False, "walker, quadruped: evaluate with actions "
+                                                     "unscaled and re-simulate the reward set "
+                                                     "so, as zero-shot-rl's and BREEZE's code do")
+    variant: str | None = option(None, "a label for runs that deviate from a cell's defaults: "
+                                       "their own folder <algorithm>/<variant>/seed_<seed> and "
+                                       "report column")
     preset: str | None = option(None, "named algorithm preset: demo (smaller nets), tiny (smoke "
                                       "tests); None: the paper's")
     agent: dict[str, Any] = option(help="the algorithm's options, e.g. agent.lr=3e-4 (`--cfg job` "
@@ -59,8 +73,17 @@ def regime(cfg: TrainConfig) -> str:
 
 
 def default_run_dir(cfg: TrainConfig) -> Path:
-    return (results_root(cfg.results_root) / "runs" / cfg.domain / f"{cfg.source}-{cfg.dataset}"
-            / regime(cfg) / cfg.algorithm / f"seed_{cfg.seed}")
+    """``<results_root>/runs/<domain>/<source>-<dataset>/<regime>/<algorithm>[/<variant>]/
+    seed_<seed>``."""
+    method = results_root(cfg.results_root) / "runs" / cfg.domain / \
+        f"{cfg.source}-{cfg.dataset}" / regime(cfg) / cfg.algorithm
+    return (method / cfg.variant if cfg.variant else method) / f"seed_{cfg.seed}"
+
+
+# config.yaml written before a field existed: the value that field's behaviour had then (a
+# missing key not listed here reads as the field's default)
+LEGACY_TRAIN_VALUES: dict[str, Any] = {"reward_set_seed": 0}
+_VARIANT = re.compile(r"[A-Za-z0-9][\w.\-]*")
 
 
 @dataclass
@@ -80,5 +103,27 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
 
 
 def check_train_config(cfg: TrainConfig) -> None:
-    """One line naming the option, its value and the allowed range for an out-of-range count."""
+    """One line naming the option, its value and the allowed range for an out-of-range count,
+    a replication switch on a domain it does not apply to, or a variant that is no folder name."""
     check_counts(cfg, COUNTS)
+    if cfg.reward_set_seed is not None and cfg.reward_set_seed < 0:
+        raise ConfigError(f"reward_set_seed={cfg.reward_set_seed}: must be null (the run's seed) "
+                          f"or an integer >= 0")
+    try:
+        check_switches(cfg.domain, cfg.replicate_jaco_top_right, cfg.replicate_unscaled_actions)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    if cfg.variant is not None and not _VARIANT.fullmatch(cfg.variant):
+        raise ConfigError(f"variant={cfg.variant!r}: use letters, digits, '_', '-' and '.' "
+                          f"(it names a folder), starting with a letter or digit")
+
+
+def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
+    """A config.yaml ``train`` section with the fields it predates filled in as they behaved."""
+    return {**{k: v for k, v in LEGACY_TRAIN_VALUES.items() if k not in train}, **train}
+
+
+def reward_set_rule(train: dict[str, Any]) -> str:
+    """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``."""
+    seed = with_legacy_values(train).get("reward_set_seed")
+    return "run seed" if seed is None else f"fixed seed {seed}"

@@ -8,7 +8,7 @@ paper: IQM over episodes (trimmed mean, 25 %).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,13 +54,18 @@ def eval_seeds(tasks: Sequence[str], episodes: int, seed: int, step: int) -> lis
 
 
 def make_eval_envs(domain: str, tasks: Sequence[str], episodes: int, lean: bool = True,
-                   workers: int | None = None) -> EnvBatch:
+                   workers: int | None = None, reward_of: Mapping[str, str] | None = None,
+                   scale_actions: bool = True) -> EnvBatch:
     """The E = tasks x episodes environments of an evaluation, to be reused across evaluations
     (each is reseeded at every reset); ``workers`` stepping threads (default: torch's CPU
-    threads, which a grid worker limits to its share of the cores)."""
+    threads, which a grid worker limits to its share of the cores). ``reward_of`` {task: task
+    whose reward scores it} and ``scale_actions``: the replication switches
+    (:mod:`zsrl_bench.training.replication`)."""
     owners = eval_layout(tasks, episodes)
-    return EnvBatch(domain, [tasks[t] for t in owners], lean=lean,
-                    workers=workers or torch.get_num_threads())
+    labels = [tasks[t] for t in owners]
+    return EnvBatch(domain, labels, lean=lean, workers=workers or torch.get_num_threads(),
+                    reward_tasks=[(reward_of or {}).get(t, t) for t in labels],
+                    scale_actions=scale_actions)
 
 
 def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,

@@ -45,9 +45,11 @@ from zsrl_bench.training.config import (
     check_train_config,
     default_run_dir,
     regime,
+    with_legacy_values,
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
+from zsrl_bench.training.replication import reward_tasks
 
 
 def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set: bool) -> None:
@@ -94,17 +96,25 @@ LOCATION_KEYS = frozenset(f"train.{name}" for name in LOCATION_FIELDS)  # config
 
 def config_difference(path: Path, expected_yaml: str) -> list[str]:
     """The ``section.key`` names, locations aside, in which the config file ``path`` differs
-    from ``expected_yaml`` ([] when equal or absent; ["layout"] when only the text differs)."""
+    from ``expected_yaml`` ([] when equal, absent, or equal once the fields it predates are read
+    as they behaved then; ["layout"] when only the text differs otherwise)."""
     if not path.is_file() or path.read_text() == expected_yaml:
         return []
     old = OmegaConf.to_container(OmegaConf.load(path))
     new = OmegaConf.to_container(OmegaConf.create(expected_yaml))
+    # a field added since the old file was written reads as it behaved then, else its default
+    defaults = to_dict(TrainConfig())
+    new_train = new.get("train") or {}
+    predated = {k for k in new_train if k not in (old.get("train") or {})}
+    old_train = with_legacy_values(old.get("train") or {})
+    old["train"] = {**{k: defaults[k] for k in new_train if k in defaults}, **old_train}
     keys = sorted({(s, k) for section in (old, new) for s in section
                    for k in (section.get(s) or {})})
     diff = [f"{s}.{k}" for s, k in keys
             if (old.get(s) or {}).get(k) != (new.get(s) or {}).get(k)]
     moved = [key for key in diff if key in LOCATION_KEYS]
-    return [key for key in diff if key not in LOCATION_KEYS] or ([] if moved else ["layout"])
+    return [key for key in diff if key not in LOCATION_KEYS] or (
+        [] if moved or predated else ["layout"])
 
 
 def expected_config_yaml(cfg: TrainConfig) -> str:
@@ -131,6 +141,10 @@ class Trainer:
         self.dataset_path = dataset_location(cfg.source, cfg.domain, cfg.dataset,
                                              data_root(cfg.data_root))
         self.yaml = config_yaml(cfg, self.algo_cfg)
+        # the replication switches (training/replication.py): which task's reward scores each
+        # task, and whether actions reach the physics scaled
+        self.reward_of = reward_tasks(cfg.domain, self.tasks, cfg.replicate_jaco_top_right)
+        self.scale_actions = not cfg.replicate_unscaled_actions
 
     def _check_same_config(self) -> None:
         diff = config_difference(self.record.config_path, self.yaml)
@@ -162,8 +176,11 @@ class Trainer:
             self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
                                                 device=self.device) for task in self.tasks}
         else:
+            draw = cfg.seed if cfg.reward_set_seed is None else cfg.reward_set_seed
             self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain,
-                                           self.tasks, cfg.reward_set_size)
+                                           self.tasks, cfg.reward_set_size, draw,
+                                           reward_of=self.reward_of,
+                                           resimulate=cfg.replicate_unscaled_actions)
         self.batch_size = self.algo_cfg.batch_size
 
     def _save_checkpoint(self, step: int) -> None:
@@ -186,6 +203,11 @@ class Trainer:
                   f"weights loaded, random generators start from the seed")
         return int(state["step"])
 
+    def make_eval_envs(self, tasks: list[str], episodes: int, workers: int | None) -> EnvBatch:
+        """The run's evaluation environments, with its replication switches."""
+        return make_eval_envs(self.cfg.domain, tasks, episodes, workers=workers,
+                              reward_of=self.reward_of, scale_actions=self.scale_actions)
+
     def infer_z(self) -> dict[str, torch.Tensor]:
         if self.goals:
             return {task: self.agent.infer_z_from_goal(goal) for task, goal in self.goals.items()}
@@ -195,9 +217,8 @@ class Trainer:
     def evaluate(self, step: int) -> list[TaskResult]:
         z_by_task = self.infer_z()
         if self._eval_envs is None:  # built once per run, reseeded at every evaluation
-            self._eval_envs = make_eval_envs(self.cfg.domain, list(z_by_task),
-                                             self.cfg.eval_episodes,
-                                             workers=self.cfg.eval_workers)
+            self._eval_envs = self.make_eval_envs(list(z_by_task), self.cfg.eval_episodes,
+                                                  self.cfg.eval_workers)
         results = evaluate(self.agent, self.cfg.domain, z_by_task, self.cfg.eval_episodes,
                            self.cfg.seed, step, self.device, goal_by_task=self.goals or None,
                            envs=self._eval_envs)
@@ -353,8 +374,8 @@ def run_eval(cfg: EvalConfig) -> None:
     if not cfg.run_dir or not record.checkpoint_path.is_file():
         raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
                         f"trained with `zsrl train`")
-    saved = OmegaConf.load(record.config_path)["train"]
-    train_cfg = build(TrainConfig, saved, context=str(record.config_path))
+    saved = OmegaConf.to_container(OmegaConf.load(record.config_path)["train"])
+    train_cfg = build(TrainConfig, with_legacy_values(saved), context=str(record.config_path))
     train_cfg.run_dir = str(record.path)
     for key in ("eval_episodes", "device", "data_root"):
         if getattr(cfg, key) is not None:
@@ -365,8 +386,7 @@ def run_eval(cfg: EvalConfig) -> None:
     trainer.setup()
     step = trainer._load_checkpoint()
     z_by_task = trainer.infer_z()
-    envs = make_eval_envs(train_cfg.domain, list(z_by_task), train_cfg.eval_episodes,
-                          workers=cfg.eval_workers)
+    envs = trainer.make_eval_envs(list(z_by_task), train_cfg.eval_episodes, cfg.eval_workers)
     results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
                        train_cfg.seed, step, trainer.device, goal_by_task=trainer.goals or None,
                        envs=envs)

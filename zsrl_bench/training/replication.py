@@ -1,0 +1,45 @@
+"""Replication switches: the two places where the code behind the paper's numbers evaluated a
+task differently from its definition. Both are off by default (the harness scores the tasks as
+ExORL defines them and as its data were collected); a run turns them on to reproduce a paper
+cell made by that code.
+
+- ``replicate_jaco_top_right``: zero-shot-rl's and BREEZE's ``rewards/jaco/reach_top_right.py``
+  build the reward from ``dmc.make("jaco_reach_bottom_right")``, so ``reach_top_right`` is scored,
+  and its z inferred, with the bottom-right target (seohongpark/HILP scores the true target).
+- ``replicate_unscaled_actions``: zero-shot-rl and BREEZE evaluate walker and quadruped on
+  ``custom_dmc_tasks.make(...)`` without dm_control's ``action_scale`` wrapper, so a policy's
+  actions in [-1, 1] reach the actuators as given (quadruped's ranges are not [-1, 1]), and their
+  reward-inference samples are re-simulated through the same unscaled environment
+  (``rewards/__init__.py``, ``process_timesteps``). Walker's ranges are [-1, 1], so the switch
+  changes walker's numbers only by rounding.
+
+This module is the one list of which switch applies where; it imports no simulator (the
+options and their checks load without MuJoCo).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+# reach_top_right is rewarded by reach_bottom_right's target in the references named above
+JACO_TOP_RIGHT_ALIAS = {"reach_top_right": "reach_bottom_right"}
+# domains evaluated without the action-scale wrapper by zero-shot-rl and BREEZE
+UNSCALED_DOMAINS = ("walker", "quadruped")
+SWITCH_DOMAINS = {"replicate_jaco_top_right": ("jaco",),
+                  "replicate_unscaled_actions": UNSCALED_DOMAINS}
+
+
+def check_switches(domain: str, jaco_top_right: bool, unscaled_actions: bool) -> None:
+    """A switch turned on for a domain it does not apply to gets one line (no silent no-op)."""
+    for name, on in (("replicate_jaco_top_right", jaco_top_right),
+                     ("replicate_unscaled_actions", unscaled_actions)):
+        if on and domain not in SWITCH_DOMAINS[name]:
+            raise ValueError(f"{name}=true applies to domain "
+                             f"{' or '.join(SWITCH_DOMAINS[name])}, not {domain}; set it only "
+                             f"for those cells (a grid's domain_train: or cell_train:)")
+
+
+def reward_tasks(domain: str, tasks: Sequence[str], jaco_top_right: bool) -> dict[str, str]:
+    """{task: the task whose reward scores it}: the identity unless the top-right switch is on."""
+    alias = JACO_TOP_RIGHT_ALIAS if jaco_top_right and domain == "jaco" else {}
+    return {task: alias.get(task, task) for task in tasks}
