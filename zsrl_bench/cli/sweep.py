@@ -22,7 +22,7 @@ from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS, TrainCommand, train_co
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.compose import Sweep, compose, expand_sweep
 from zsrl_bench.core.config import ConfigError, to_dict
-from zsrl_bench.launch.grid import GRID_OWNED, Cell, GridSpec, cells, load_grid
+from zsrl_bench.launch.grid import GRID_OWNED, Cell, CellRule, GridSpec, cells, load_grid
 from zsrl_bench.training.config import LOCATION_FIELDS, TrainConfig, default_run_dir
 
 # keys the default run directory names: sweeping them needs no extra folder level
@@ -77,35 +77,107 @@ def _unique(values: list[Any]) -> list[Any]:
     return list(dict.fromkeys(values))
 
 
+_MISSING = object()  # an agent option a cell does not override
+
+
+def _flat_options(cfg: TrainConfig) -> dict[str, Any]:
+    """A cell's options as a grid would set them: TrainConfig fields (grid-owned and
+    presentation ones left out) and ``agent.<key>`` per method override."""
+    data = to_dict(cfg)
+    agent = data.pop("agent")
+    out = {k: v for k, v in data.items() if k not in GRID_OWNED and k not in PRESENTATION_KEYS}
+    out.update({f"agent.{k}": v for k, v in agent.items()})
+    return out
+
+
+def _mode(values: list[Any]) -> Any:
+    reprs = [repr(v) for v in values]
+    return values[max(range(len(values)), key=lambda i: (reprs.count(reprs[i]), -i))]
+
+
+def _function_of(cells_: list[Cell], values: list[Any], attrs: tuple[str, ...]
+                 ) -> dict[tuple[str, ...], Any] | None:
+    """{(cell attrs): value} when ``values`` is a function of those cell attributes, else None."""
+    table: dict[tuple[str, ...], Any] = {}
+    for cell, value in zip(cells_, values, strict=True):
+        group = tuple(getattr(cell, a) for a in attrs)
+        if group in table and repr(table[group]) != repr(value):
+            return None
+        table[group] = value
+    return table
+
+
+def _put(block: dict[str, Any], key: str, value: Any) -> None:
+    if key.startswith("agent."):
+        block.setdefault("agent", {})[key.split(".", 1)[1]] = value
+    else:
+        block[key] = value
+
+
+def factor_options(cells_: list[Cell]) -> tuple[dict[str, Any], dict[str, dict[str, Any]],
+                                                dict[str, dict[str, Any]], list[CellRule]]:
+    """(train, domain_train, method_train, cell_train) that give every cell its options: each
+    option goes to the coarsest block it is a function of (every cell, its domain, its method,
+    its method and domain); one that varies with dataset or seed raises a one-line error."""
+    default = to_dict(TrainConfig())
+    flats = [_flat_options(c.config) for c in cells_]
+    keys = list(dict.fromkeys(k for f in flats for k in f))
+    train: dict[str, Any] = {}
+    by_domain: dict[str, dict[str, Any]] = {}
+    by_method: dict[str, dict[str, Any]] = {}
+    rules: dict[Any, dict[str, Any]] = {}
+    for key in keys:
+        values = [f.get(key, _MISSING) for f in flats]
+        # agent options are overrides of each method's own defaults: absent means "the default"
+        plain = _MISSING if key.startswith("agent.") else default[key]
+        for attrs, target in ((("domain",), by_domain), (("method",), by_method),
+                              (("method", "domain"), rules)):
+            table = _function_of(cells_, values, attrs)
+            if table is None:
+                continue
+            found = list(table.values())
+            common = _MISSING if any(v is _MISSING for v in found) else _mode(found)
+            if common is not _MISSING and repr(common) != repr(plain):
+                _put(train, key, common)
+            for group, value in table.items():
+                if value is not _MISSING and repr(value) != repr(common):
+                    block = target.setdefault(group if len(group) > 1 else group[0], {})
+                    _put(block, key, value)
+            break
+        else:
+            raise ConfigError(f"save_grid: option {key} varies with the dataset or seed, which a "
+                              f"grid file cannot express (it sets options per method and per "
+                              f"domain); sweep it in separate grids")
+    cell_rules = [CellRule(methods=[m], domains=[d], train=t) for (m, d), t in rules.items()]
+    return train, by_domain, by_method, cell_rules
+
+
 def sweep_grid(name: str, sweep_cells_: list[Cell], slurm: Any) -> GridSpec:
-    """The grid file of a sweep, or a one-line error when the sweep is not a grid (a grid is
-    methods x domains x datasets x seeds sharing every other option)."""
+    """The grid file of a sweep, or a one-line error when the sweep is not a grid (methods x
+    domains x datasets x seeds, with options per method and per domain at most)."""
     configs = [c.config for c in sweep_cells_]
     for key in ("source", "subsample"):
         values = _unique([getattr(c, key) for c in configs])
         if len(values) > 1:
             raise ConfigError(f"save_grid: the sweep varies {key} ({values}); a grid file holds "
                               f"one {key}: save one sweep per value")
-    default = to_dict(TrainConfig())
-    first = to_dict(configs[0])
-    train = {k: v for k, v in first.items() if k not in GRID_OWNED
-             and k not in PRESENTATION_KEYS and v != default[k]}
+    if any(c.run_dir for c in configs):
+        raise ConfigError("save_grid: the sweep is not methods x domains x datasets x seeds: "
+                          "it gives runs their own folders (run_dir=, or an option swept on its "
+                          "own); sweep only algorithm, domain, dataset and seed to save it")
+    train, by_domain, by_method, rules = factor_options(sweep_cells_)
     spec = GridSpec(name=name, methods=_unique([c.algorithm for c in configs]),
                     domains=_unique([c.domain for c in configs]),
                     datasets=_unique([c.dataset for c in configs]),
                     seeds=_unique([c.seed for c in configs]), source=configs[0].source,
-                    subsample=configs[0].subsample, train=train, slurm=slurm)
+                    subsample=configs[0].subsample, train=train, domain_train=by_domain,
+                    method_train=by_method, cell_train=rules, slurm=slurm)
     expected = sorted(repr(dataclasses.replace(c, progress=True)) for c in configs)
     rebuilt = sorted(repr(dataclasses.replace(c.config, progress=True)) for c in cells(spec))
     if rebuilt != expected:
-        varied = sorted({k for c in configs for k, v in to_dict(c).items()
-                         if k not in GRID_OWNED and k not in PRESENTATION_KEYS
-                         and v != first[k]} | ({"run_dir"} if any(c.run_dir for c in configs)
-                                               else set()))
-        raise ConfigError(f"save_grid: the sweep is not methods x domains x datasets x seeds with "
-                          f"one value of every other option (it varies "
-                          f"{', '.join(varied) or 'the cell set'}); sweep only algorithm, domain, "
-                          f"dataset and seed to save it as a grid")
+        raise ConfigError("save_grid: the sweep is not methods x domains x datasets x seeds "
+                          "(some combination is missing or repeated); sweep only algorithm, "
+                          "domain, dataset and seed to save it as a grid")
     return spec
 
 
@@ -113,7 +185,9 @@ def save_grid(path: Path, spec: GridSpec) -> None:
     """Write the grid file atomically, then read it back as ``zsrl grid`` would."""
     data = to_dict(spec)
     data.pop("collect")
-    data.pop("method_train")
+    for key in ("domain_train", "method_train", "cell_train", "variants"):
+        if not data[key]:
+            data.pop(key)
     text = "# saved from a `zsrl train -m` sweep\n" + OmegaConf.to_yaml(data)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_open(path, "w") as f:

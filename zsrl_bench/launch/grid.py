@@ -8,6 +8,7 @@ run directory (the trainer's default under ``results_root``), so reruns find the
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import re
 import shlex
 from dataclasses import dataclass, field, fields
@@ -18,7 +19,12 @@ from omegaconf import OmegaConf
 
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.training.config import TrainConfig, default_run_dir, regime
+from zsrl_bench.training.config import (
+    TrainConfig,
+    check_train_config,
+    default_run_dir,
+    regime,
+)
 
 GRID_DIR = Path(__file__).resolve().parent / "grids"  # the grid files shipped in the package
 # TrainConfig fields that a grid sets from its own fields, so ``train:`` may not set them
@@ -51,6 +57,22 @@ class SlurmSpec:
 
 
 @dataclass
+class CellRule:
+    """Train options for the cells of some methods, domains and datasets (empty: all)."""
+
+    methods: list[str] = field(default_factory=list)
+    domains: list[str] = field(default_factory=list)
+    datasets: list[str] = field(default_factory=list)
+    variants: list[str] = field(default_factory=list)
+    train: dict[str, Any] = field(default_factory=dict)
+
+    def matches(self, method: str, domain: str, dataset: str, variant: str | None) -> bool:
+        return all(not values or value in values for values, value in
+                   ((self.methods, method), (self.domains, domain), (self.datasets, dataset),
+                    (self.variants, variant)))
+
+
+@dataclass
 class GridSpec:
     name: str = ""  # grid name (reports go to <results_root>/reports/<name>)
     methods: list[str] = field(default_factory=list)  # registry names, e.g. [fb, breeze]
@@ -59,8 +81,15 @@ class GridSpec:
     seeds: list[int] = field(default_factory=list)
     source: str = "exorl"  # exorl | local
     subsample: int | None = None  # 100000 for the paper's 100k regime
-    train: dict[str, Any] = field(default_factory=dict)  # TrainConfig fields for every cell
-    method_train: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-method overrides
+    # TrainConfig fields, applied in this order (later wins; `agent:` dicts merge key by key):
+    train: dict[str, Any] = field(default_factory=dict)  # every cell
+    domain_train: dict[str, dict[str, Any]] = field(default_factory=dict)  # per domain
+    method_train: dict[str, dict[str, Any]] = field(default_factory=dict)  # per method
+    cell_train: list[CellRule] = field(default_factory=list)  # per method x domain x dataset
+    # {name: train options}: every cell once per variant, each in its own run folder level
+    # (``variant: name`` unless its options set ``variant``; null shares the plain folders);
+    # applied after method_train, before cell_train
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     collect: CollectSpec = field(default_factory=CollectSpec)
     slurm: SlurmSpec = field(default_factory=SlurmSpec)
 
@@ -84,7 +113,8 @@ class Cell:
         return regime(self.config)
 
     def label(self) -> str:
-        return f"{self.method} {self.domain}/{self.dataset} {self.regime} seed {self.seed}"
+        method = f"{self.method}[{self.config.variant}]" if self.config.variant else self.method
+        return f"{method} {self.domain}/{self.dataset} {self.regime} seed {self.seed}"
 
     def argv(self) -> list[str]:
         """``zsrl train`` overrides reproducing this cell (defaults omitted; ``agent.<key>=`` one
@@ -159,36 +189,90 @@ def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
     for key in ("methods", "domains", "datasets", "seeds"):
         if not getattr(spec, key):
             raise ConfigError(f"{path}: field {key!r} is empty; list at least one")
+    check_option_keys(spec, str(path))
     return spec
+
+
+def check_option_keys(spec: GridSpec, where: str) -> None:
+    """Per-method and per-domain option blocks name methods and domains of the grid (a typo such
+    as ``unifrom:`` would otherwise be dropped without a word)."""
+    blocks = [("method_train", spec.method_train, spec.methods, "methods"),
+              ("domain_train", spec.domain_train, spec.domains, "domains")]
+    for i, rule in enumerate(spec.cell_train):
+        blocks += [(f"cell_train[{i}].{name}", dict.fromkeys(getattr(rule, name)),
+                    list(getattr(spec, name)), name)
+                   for name in ("methods", "domains", "datasets", "variants")]
+    for label, block, known, field_name in blocks:
+        unknown = [k for k in block if k not in known]
+        if unknown:
+            raise ConfigError(f"{where}: {label} names {unknown[0]!r}, which is not in the "
+                              f"grid's {field_name} ({', '.join(map(str, known))}); fix the name "
+                              f"or add it to {field_name}")
+
+
+def merge_options(*layers: dict[str, Any]) -> dict[str, Any]:
+    """Later layers win; a dict value (``agent:``) merges key by key with the one before."""
+    out: dict[str, Any] = {}
+    for layer in layers:
+        for key, value in layer.items():
+            if isinstance(value, dict) and isinstance(out.get(key), dict):
+                out[key] = merge_options(out[key], value)
+            else:
+                out[key] = value
+    return out
+
+
+def cell_options(spec: GridSpec, method: str, domain: str, dataset: str,
+                 variant: str | None = None) -> dict[str, Any]:
+    """The train options of one cell: ``train``, then ``domain_train``, ``method_train``, the
+    variant's options and the matching ``cell_train`` rules in file order."""
+    rules = [r.train for r in spec.cell_train if r.matches(method, domain, dataset, variant)]
+    own = {} if variant is None else {"variant": variant, **spec.variants[variant]}
+    return merge_options(spec.train, spec.domain_train.get(domain, {}),
+                         spec.method_train.get(method, {}), own, *rules)
 
 
 def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None = None
           ) -> list[Cell]:
-    """Every cell of the grid, in method, domain, dataset, seed order."""
+    """Every cell of the grid, in method, variant, domain, dataset, seed order; each cell's
+    options are checked as ``zsrl train`` checks them (a dry run refuses what a run would)."""
+    check_option_keys(spec, f"grid {spec.name}")
+    variants: list[str | None] = list(spec.variants) or [None]
     out = []
-    known = set(fields_of(TrainConfig))
-    for method in spec.methods:
-        base = {**spec.train, **spec.method_train.get(method, {})}
-        unknown = sorted(set(base) - known)
-        if unknown:
-            raise ConfigError(f"grid {spec.name}: unknown train option(s) {unknown}; known: "
-                              f"{', '.join(sorted(known))}")
-        owned = sorted(set(base) & set(GRID_OWNED))
-        if owned:
-            raise ConfigError(f"grid {spec.name}: train option(s) {owned} are the grid's own "
-                              f"fields ({GRID_OWNED[owned[0]]}); set them there, not in train:")
-        # typed and validated once per method, as `zsrl train` would parse it; the fields a cell
-        # varies are typed by GridSpec already
-        typed = build(TrainConfig, {**base, "algorithm": method, "source": spec.source,
-                                    "subsample": spec.subsample}, context=f"grid {spec.name}")
-        for domain in spec.domains:
-            for dataset in spec.datasets:
-                for seed in spec.seeds:
-                    cfg = dataclasses.replace(typed, domain=domain, dataset=dataset, seed=seed)
-                    cfg.results_root = results_root or cfg.results_root
-                    cfg.data_root = data_root or cfg.data_root
-                    out.append(Cell(method, domain, dataset, seed, cfg))
+    for method, variant, domain, dataset in itertools.product(spec.methods, variants,
+                                                              spec.domains, spec.datasets):
+        typed = _cell_config(spec, method, domain, dataset, variant)
+        for seed in spec.seeds:
+            cfg = dataclasses.replace(typed, seed=seed)
+            cfg.results_root = results_root or cfg.results_root
+            cfg.data_root = data_root or cfg.data_root
+            out.append(Cell(method, domain, dataset, seed, cfg))
     return out
+
+
+def _cell_config(spec: GridSpec, method: str, domain: str, dataset: str, variant: str | None
+                 ) -> TrainConfig:
+    """One (method, variant, domain, dataset)'s options, typed and validated as `zsrl train`
+    parses them (seed and locations are set per cell)."""
+    where = f"grid {spec.name}, {method} {domain}/{dataset}" + (
+        f" variant {variant}" if variant else "")
+    base = cell_options(spec, method, domain, dataset, variant)
+    unknown = sorted(set(base) - set(fields_of(TrainConfig)))
+    if unknown:
+        raise ConfigError(f"grid {spec.name}: unknown train option(s) {unknown}; known: "
+                          f"{', '.join(sorted(fields_of(TrainConfig)))}")
+    owned = sorted(set(base) & set(GRID_OWNED))
+    if owned:
+        raise ConfigError(f"grid {spec.name}: train option(s) {owned} are the grid's own fields "
+                          f"({GRID_OWNED[owned[0]]}); set them there, not in train:")
+    typed = build(TrainConfig, {**base, "algorithm": method, "domain": domain,
+                                "dataset": dataset, "source": spec.source,
+                                "subsample": spec.subsample}, context=where)
+    try:
+        check_train_config(typed)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+    return typed
 
 
 def fields_of(cls: type) -> list[str]:

@@ -251,7 +251,8 @@ class Trainer:
                            torch_threads=torch.get_num_threads(),
                            dataset_id=dataset_fingerprint(self.dataset.raw),
                            dataset_path=str(self.dataset_path),
-                           dataset_size=self.dataset.describe(), preset=cfg.preset, error=None,
+                           dataset_size=self.dataset.describe(), preset=cfg.preset,
+                           variant=cfg.variant, error=None,
                            started=record.read_meta().get("started", now()),
                            resumed_at=start or None)
         if cfg.preset:

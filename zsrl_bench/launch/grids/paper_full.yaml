@@ -1,4 +1,7 @@
-# Table 1 of the BREEZE paper: six methods on the full ExORL datasets.
+# Table 1 of the BREEZE paper: six methods on the full ExORL datasets, every task as ExORL defines
+# it. Every method at batch 512, as the paper's appendix says ("We set the batch size to 512 ...
+# for baselines"): HILP's own default is 1024. paper_full_replication.yaml runs the cells the
+# paper's code made differently the way that code made them.
 # 6 methods x 3 domains x 4 datasets x 5 seeds = 360 runs of 1M updates each (GPU work).
 name: paper_full
 methods: [sf_lap, fb, vcfb, mcfb, hilp, breeze]
@@ -12,6 +15,8 @@ train:
   eval_every: 10000
   eval_episodes: 10
   device: cuda
+method_train:
+  hilp: {agent: {batch_size: 512}}
 slurm:
   time_min: 1440
   gpus: 1

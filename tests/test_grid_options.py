@@ -1,0 +1,124 @@
+"""Grid files set options per method, per domain and per method x domain, and run variants in
+their own folders; the shipped paper grids say what the paper ran; a sweep with per-method
+options round-trips through save_grid."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import pytest
+
+from zsrl_bench.cli.schemas import SCHEMAS, train_config
+from zsrl_bench.core.compose import compose
+from zsrl_bench.core.config import ConfigError
+from zsrl_bench.launch.grid import cells, load_grid
+from zsrl_bench.training.config import default_run_dir
+
+GRID = """name: g
+methods: [fb, hilp]
+domains: [walker, jaco]
+datasets: [rnd]
+seeds: [0]
+train: {steps: 100, agent: {z_dim: 8}}
+domain_train:
+  jaco: {eval_episodes: 3}
+method_train:
+  hilp: {agent: {batch_size: 512}}
+cell_train:
+  - {methods: [hilp], domains: [jaco], train: {max_episodes: 20000}}
+"""
+
+
+def _grid(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "g.yaml"
+    path.write_text(text)
+    return path
+
+
+def _by_cell(path: Path) -> dict:
+    return {(c.method, c.domain, c.config.variant): c.config for c in cells(load_grid(str(path)))}
+
+
+def test_options_apply_per_domain_method_and_cell_in_order(tmp_path: Path) -> None:
+    got = _by_cell(_grid(tmp_path, GRID))
+    assert got["fb", "walker", None].agent == {"z_dim": 8}
+    assert got["fb", "jaco", None].eval_episodes == 3
+    assert got["fb", "jaco", None].max_episodes is None
+    assert got["hilp", "walker", None].agent == {"z_dim": 8, "batch_size": 512}  # merged
+    assert got["hilp", "jaco", None].max_episodes == 20000
+    assert got["hilp", "walker", None].max_episodes is None
+    assert all(cfg.steps == 100 for cfg in got.values())
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    (GRID.replace("  hilp: {agent", "  hlip: {agent"), "method_train names 'hlip'"),
+    (GRID.replace("  jaco: {eval", "  jaco_: {eval"), "domain_train names 'jaco_'"),
+    (GRID.replace("domains: [jaco], train", "domains: [quadruped], train"),
+     r"cell_train\[0\].domains names 'quadruped'"),
+    (GRID.replace("eval_episodes: 3", "replicate_unscaled_actions: true"),
+     "fb jaco/rnd: replicate_unscaled_actions=true applies to domain walker or quadruped"),
+])
+def test_bad_option_blocks_are_refused_at_load(tmp_path: Path, text: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        cells(load_grid(str(_grid(tmp_path, text))))
+
+
+def test_variants_run_every_cell_in_its_own_folder(tmp_path: Path) -> None:
+    text = GRID.replace("cell_train:\n", "cell_train:\n  - {variants: [cut], domains: [jaco], "
+                        "train: {max_episodes: 7000}}\n") + \
+        "variants:\n  full: {variant: null}\n  cut: {max_episodes: 5000}\n"
+    spec = load_grid(str(_grid(tmp_path, text)))
+    all_cells = cells(spec, results_root=str(tmp_path))
+    assert len(all_cells) == 8
+    got = {(c.method, c.domain, c.config.variant): c for c in all_cells}
+    assert got["fb", "walker", "cut"].config.max_episodes == 5000
+    assert got["fb", "jaco", "cut"].config.max_episodes == 7000
+    assert got["hilp", "jaco", "cut"].config.max_episodes == 20000  # the later rule wins
+    assert got["fb", "walker", None].config.max_episodes is None
+    cut = got["fb", "walker", "cut"]
+    assert cut.run_dir == default_run_dir(cut.config)
+    assert cut.run_dir.parts[-3:] == ("fb", "cut", "seed_0")
+    assert got["fb", "walker", None].run_dir.parts[-2:] == ("fb", "seed_0")
+    assert "fb[cut] walker/rnd" in cut.label()
+
+
+def test_paper_full_runs_hilp_at_the_papers_batch(capsys) -> None:
+    from zsrl_bench import cli
+
+    assert cli.main(["grid", "grid=paper_full", "dry_run=true"]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "algorithm=hilp" in line]
+    assert len(lines) == 60 and all("agent.batch_size=512" in line for line in lines)
+
+
+def test_replication_grid_turns_switches_on_where_the_papers_code_had_them() -> None:
+    spec = load_grid("paper_full_replication")
+    by = {(c.method, c.domain): c.config for c in cells(spec)}
+    for method in ("sf_lap", "fb", "vcfb", "mcfb", "breeze"):
+        assert by[method, "quadruped"].replicate_unscaled_actions
+        assert by[method, "jaco"].replicate_jaco_top_right
+        assert by[method, "walker"].variant is None  # shares paper_full's walker runs
+        assert by[method, "jaco"].variant == "paper_code"
+    assert by["hilp", "walker"].max_episodes == 5000 and by["hilp", "jaco"].max_episodes == 20000
+    assert not by["hilp", "jaco"].replicate_jaco_top_right  # HILP's code scores the true target
+    paper = {(c.method, c.domain): c.config for c in cells(load_grid("paper_full"))}
+    assert by["fb", "walker"] == paper["fb", "walker"]
+
+
+def test_a_sweep_with_a_per_method_option_round_trips_through_save_grid(capsys,
+                                                                       tmp_path: Path) -> None:
+    from zsrl_bench import cli
+
+    path = tmp_path / "mine.yaml"
+    args = ["train", "-m", "algorithm=fb,hilp", "agent.batch_size=512", "seed=0,1",
+            "domain=walker,jaco", "steps=50", f"results_root={tmp_path}", f"save_grid={path}",
+            "dry_run=true"]
+    assert cli.main(args) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("zsrl ")]
+    spec = load_grid(str(path))
+    assert spec.method_train == {"hilp": {"agent": {"batch_size": 512}}}
+    assert spec.train == {"steps": 50, "results_root": str(tmp_path)}
+    assert sorted(c.command() for c in cells(spec)) == sorted(lines)
+    composed = {repr(train_config(compose(SCHEMAS["train"], shlex.split(line)[2:]).config))
+                for line in lines}
+    assert composed == {repr(c.config) for c in cells(spec)}
