@@ -87,6 +87,7 @@ class Page:
     reps: int
     curve_reps: int
     seed: int
+    comparison: pd.DataFrame | None = None  # tables.paper_comparison (None: no section)
 
 
 def write_html(page: Page) -> Path:
@@ -103,10 +104,12 @@ def render(page: Page) -> str:
     title = f"zsrl-bench report: grid {page.grid}"
     sections = [("protocol", "Protocol"),
                 *((f"regime-{r}", f"Regime {r}") for r in page.regimes),
-                ("csv", "All numbers (CSV)"), ("provenance", "Provenance")]
+                ("paper", "This run vs the paper"), ("csv", "All numbers (CSV)"),
+                ("provenance", "Provenance")]
     toc = " · ".join(f'<a href="#{_esc(i)}">{_esc(t)}</a>' for i, t in sections)
     body = [f"<h1>{_esc(title)}</h1>", _summary(page, metas, built), f"<nav>{toc}</nav>",
-            _protocol(page), *(_regime(page, r) for r in page.regimes), _csv_section(page),
+            _protocol(page), *(_regime(page, r) for r in page.regimes), _paper_section(page),
+            _csv_section(page),
             _provenance(page, metas, built)]
     return ('<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
             f"<title>{_esc(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
@@ -267,14 +270,56 @@ def _regime(page: Page, regime: str) -> str:
     return "\n".join(p for p in parts if p)
 
 
+def _paper_section(page: Page) -> str:
+    """The comparison with the paper's numbers: like-for-like or why not, both best rules."""
+    head = '<h2 id="paper">This run vs the paper</h2>'
+    frame = page.comparison
+    if frame is None or frame.empty:
+        return head + ("<p>No cell in common with the paper's reported numbers (ExORL rnd, aps, "
+                       "proto, diayn on walker, quadruped, jaco).</p>")
+
+    def pair(r: Mapping[str, Any], mean: str, std: str) -> str:
+        if pd.isna(r[mean]):
+            return tables.MISSING
+        return tables._fmt(r[mean], r[std], 0)
+
+    def signed(value: Any) -> str:
+        return tables.MISSING if pd.isna(value) else f"{value:+.2f}"
+
+    rows = []
+    for r in frame.to_dict("records"):
+        like = "?" if pd.isna(r["like_for_like"]) else ("yes" if r["like_for_like"] else "no")
+        rows.append([r["regime"], tables.display(r["dataset"], "dataset"),
+                     tables.display(r["domain"], "domain"), tables.display(r["task"], "task"),
+                     tables.display_method(r["method"]), like,
+                     pair(r, "ours_mean", "ours_std"),
+                     pair(r, "ours_run_best_mean", "ours_run_best_std"),
+                     pair(r, "ours_last_mean", "ours_last_std"),
+                     pair(r, "paper_mean", "paper_std"), f"{r['diff']:+.0f}",
+                     signed(r["diff_paper_std"]), signed(r["diff_ci"]), int(r["n_seeds"]),
+                     r["reward_set"], r["reasons"]])
+    counts = frame["like_for_like"].value_counts(dropna=False)
+    caption = Html(
+        f"<b>This run vs the paper's numbers</b>: {int(counts.get(True, 0))} rows like-for-like, "
+        f"{int(counts.get(False, 0))} not (why: last column). {_label('best')} ours (best): the "
+        "paper's rule, the step with the highest seed-averaged domain score; ours (run best): "
+        "each run's own best step, as the references' loops keep it; ours (last): "
+        f"{_label('last')}. ours − paper with the best rule, also in paper stds and in "
+        "half-widths of our 95 % CI of the seed mean.")
+    head_row = ["Regime", "Dataset", "Domain", "Task", "Method", "like-for-like", "ours (best)",
+                "ours (run best)", "ours (last)", "paper", "ours − paper", "in paper stds",
+                "in our CIs", "seeds", "reward set", "why not like-for-like"]
+    return head + "\n" + _table("paper_comparison", caption, head_row, rows, "best last")
+
+
 def _csv_protocol(stem: str) -> Any:
     """The protocol label of a CSV table, from its name or its columns."""
     for protocol in PROTOCOLS:
         if stem.endswith(f"_{protocol}"):
             return _badge(protocol)
     if stem == "paper_comparison":
-        return Html(f"ours_mean/ours_std: {_badge('best')} (as the paper); ours_last_mean/"
-                    f"ours_last_std: {_badge('last')}")
+        return Html(f"ours_mean/ours_std: {_badge('best')} (as the paper); ours_run_best_*: "
+                    f"each run's own best step; ours_last_mean/ours_last_std: {_badge('last')}")
     return Html(f"column protocol: {_badge('best')}; {_badge('last')}")
 
 

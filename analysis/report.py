@@ -19,7 +19,7 @@ from typing import Any
 
 import pandas as pd
 
-from analysis import figures, html_page, scores, tables
+from analysis import figures, html_page, like_for_like, scores, tables
 from analysis.scores import PROTOCOLS
 from analysis.store import (
     RUN_KEY,
@@ -103,6 +103,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     returns = store.returns[store.returns["run"].isin(used["run"].astype(str))]
     task_scores = scores.task_scores(returns)
     cell_table = scores.cell_results(task_scores, used)
+    run_best = scores.run_best_results(task_scores)
+    settings = like_for_like.cell_settings(used, store.configs)
     curves = scores.learning_curves(task_scores)
     methods = tables.ordered(used["method"].astype(str), "method")
     regimes = tables.ordered(used["regime"].astype(str), "regime")
@@ -114,7 +116,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     files = list(save_store(store.returns, out / "store", runs).values())
     timings["store"] = time.perf_counter() - tick
     tick = time.perf_counter()
-    files += list(tables.write_tables(cell_table, out / "tables", methods).values())
+    files += list(tables.write_tables(cell_table, out / "tables", methods, run_best=run_best,
+                                      settings=settings).values())
     timings["tables"] = time.perf_counter() - tick
     log(f"wrote the store and {len(files) - 3} table files")
 
@@ -187,7 +190,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         regimes=regimes, methods=methods, episodes=sorted(set(task_scores["episodes"])),
         max_returns={d: (max_returns or {}).get(d) or scores.max_return(d)
                      for d in tables.ordered(used["domain"].astype(str), "domain")},
-        reps=reps, curve_reps=curve_reps, seed=seed))
+        reps=reps, curve_reps=curve_reps, seed=seed,
+        comparison=tables.paper_comparison(cell_table, run_best=run_best, settings=settings)))
     files.append(page)
     timings["html"] = time.perf_counter() - tick
     _remove_stale(out, files)
@@ -198,6 +202,16 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
             "cells": cell_table, "curves": curves, "aggregates": aggregates,
             "profiles": profiles, "poi": poi, "matrices": matrices, "figures": drawn,
             "missing": missing, "timings": timings}
+
+
+def _like_counts(path: Path) -> str:
+    """`` (12 like-for-like, 3 not)`` from a paper_comparison.csv ('' when absent or empty)."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return ""
+    values = pd.read_csv(path)["like_for_like"].astype(str).str.lower()
+    if values.empty:
+        return ""
+    return f" ({int((values == 'true').sum())} like-for-like, {int((values == 'false').sum())} not)"
 
 
 def _remove_stale(out: Path, files: list[Path]) -> None:
@@ -358,9 +372,12 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
     stem = out / "tables" / "paper_comparison"
     n_common = max(sum(1 for _ in stem.with_suffix(".csv").open()) - 1, 0) \
         if stem.with_suffix(".csv").is_file() else 0
+    like = _like_counts(stem.with_suffix(".csv"))
     lines += ["## This run vs the paper", "",
               f"{n_common} (regime, dataset, domain, task, method) rows in common with the "
-              f"paper's reported numbers: {_links(out, stem, ('md', 'tex', 'csv'))}", "",
+              f"paper's reported numbers{like}: {_links(out, stem, ('md', 'tex', 'csv'))}. Both "
+              "best rules are there: the paper's (one step per cell, by the seed mean) and each "
+              "run's own best step (the references' loops).", "",
               "## Store", "",
               "- returns (one row per evaluation episode): [parquet](store/returns.parquet), "
               "[csv](store/returns.csv)", "- runs (one row per run): [csv](store/runs.csv)", ""]

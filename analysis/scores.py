@@ -4,6 +4,7 @@
     domain_scores    per (run, step): mean over the domain's tasks of the per-task IQM
     protocol_steps   per cell (method, domain, dataset, regime): the step of "best" / "last"
     cell_results     per cell, task (+ "whole_performance") and protocol: mean ± std over seeds
+    run_best_results per cell and task: mean ± std over seeds at each run's own best step
     learning_curves  per cell and step: seed mean ± std of the domain score
     score_matrices   {method: [runs, tasks]} normalised scores at a protocol's steps (rliable)
     aggregate_iqm, probability_of_improvement, performance_profiles: rliable with bootstrap CIs
@@ -140,6 +141,33 @@ def cell_results(tasks: pd.DataFrame, runs: pd.DataFrame | None = None,
     extra = [c for c in ("n_finished", "n_runs", "source") if c in out]
     return out[columns + extra].sort_values(
         ["regime", "protocol", "dataset", "domain", "method", "task"]).reset_index(drop=True)
+
+
+def run_best_results(tasks: pd.DataFrame) -> pd.DataFrame:
+    """The references' own "best": each run's evaluation step with its highest domain score
+    (ties: the earliest), then mean ± std over seeds of that run's per-task IQM and domain score
+    there. Higher than the paper's rule ("best": one step per cell, by the seed mean), since
+    every seed picks its own luckiest step.
+
+    Columns: regime, dataset, domain, method, task (+ ``whole_performance``), mean, std,
+    n_seeds.
+    """
+    domains = domain_scores(tasks)
+    columns = ["regime", "dataset", "domain", "method", "task", "mean", "std", "n_seeds"]
+    if domains.empty:
+        return pd.DataFrame(columns=columns)
+    ranked = domains.sort_values(["run", "score", "step"], ascending=[True, False, True])
+    best = ranked.groupby("run", observed=True, sort=False).head(1)
+    chosen = tasks.merge(best[["run", "step"]], on=["run", "step"])
+    per_task = (chosen.groupby([*POOL_KEY, "task"], observed=True)["iqm"]
+                .agg(mean="mean", std="std", n_seeds="count").reset_index())
+    whole = (best.groupby(POOL_KEY, observed=True)["score"]
+             .agg(mean="mean", std="std", n_seeds="count").reset_index())
+    whole["task"] = WHOLE
+    out = pd.concat([per_task.astype({"task": str}), whole], ignore_index=True)
+    for name in POOL_KEY:
+        out[name] = out[name].astype(str)
+    return out[columns].reset_index(drop=True)
 
 
 def learning_curves(tasks: pd.DataFrame) -> pd.DataFrame:

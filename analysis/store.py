@@ -4,7 +4,8 @@ The returns table has one row per evaluation episode (a full paper grid: 360 run
 100 evaluations x 10 episodes = 1.44M rows):
 
     run      category  the run directory, relative to <results_root>/runs
-    method   category  meta.json ``algorithm`` (registry name: fb, vcfb, mcfb, sf_lap, ...)
+    method   category  meta.json ``algorithm`` (registry name: fb, vcfb, mcfb, sf_lap, ...), with
+                       config ``train.variant`` in brackets when set (``fb[paper_code]``)
     domain   category  walker | quadruped | jaco
     dataset  category  rnd, aps, proto, diayn, random, ...
     regime   category  full | 100k | ...
@@ -106,6 +107,17 @@ def _read_yaml(path: Path) -> dict[str, Any]:
                         f"that run") from None
 
 
+def method_label(algorithm: str, variant: str | None) -> str:
+    """A run's method as tables pool and show it: ``fb``, or ``fb[paper_code]`` for a variant
+    (its own column beside the plain method's)."""
+    return f"{algorithm}[{variant}]" if variant else algorithm
+
+
+def base_method(label: str) -> str:
+    """The registered algorithm of a method label: ``fb[paper_code]`` -> ``fb``."""
+    return label.split("[", 1)[0]
+
+
 def _run_row(path: Path, runs_root: Path, meta: dict[str, Any], train: dict[str, Any]
              ) -> dict[str, Any]:
     """One runs-table row: the cell from meta.json, falling back to config.yaml's ``train``."""
@@ -116,8 +128,10 @@ def _run_row(path: Path, runs_root: Path, meta: dict[str, Any], train: dict[str,
 
     cell_regime = meta.get("regime") or regime_name(train.get("subsample"))
     steps = train.get("steps")
+    method = str(pick("algorithm", "algorithm"))
+    variant = train.get("variant")
     return {"run": path.relative_to(runs_root).as_posix(),
-            "method": str(pick("algorithm", "algorithm")), "domain": str(pick("domain", "domain")),
+            "method": method_label(method, variant), "domain": str(pick("domain", "domain")),
             "dataset": str(pick("dataset", "dataset")), "regime": str(cell_regime),
             "seed": int(pick("seed", "seed")), "source": str(pick("source", "source")),
             "status": str(meta.get("status", "unknown")), "step": int(meta.get("step") or 0),
@@ -297,9 +311,10 @@ def flatten_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any
 
 
 def config_cell(config: Mapping[str, Any]) -> tuple[str, str, str, str]:
-    """(method, domain, dataset, regime) of a parsed config.yaml."""
+    """(method label, domain, dataset, regime) of a parsed config.yaml."""
     train = config.get("train") or {}
-    return (str(train.get("algorithm")), str(train.get("domain")), str(train.get("dataset")),
+    return (method_label(str(train.get("algorithm")), train.get("variant")),
+            str(train.get("domain")), str(train.get("dataset")),
             regime_name(train.get("subsample")))
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, WHOLE
+from analysis.store import base_method
 from zsrl_bench.core.atomic import write_text
 
 PAPER_CSV = Path(__file__).with_name("paper_results.csv")
@@ -55,11 +56,13 @@ def paper_order(column: str) -> tuple[str, ...]:
 
 
 def ordered(values: Iterable[str], column: str) -> list[str]:
-    """``values`` in the paper's order for ``column`` (method, dataset, ...), then sorted."""
+    """``values`` in the paper's order for ``column`` (method, dataset, ...), then sorted; a
+    method's variants (``fb[paper_code]``) right after the method."""
     known = paper_order(column)
     values = list(dict.fromkeys(map(str, values)))
     rank = {v: i for i, v in enumerate(known)}
-    return sorted(values, key=lambda v: (v == WHOLE, rank.get(v, len(rank)), v))
+    base = base_method if column == "method" else (lambda v: v)
+    return sorted(values, key=lambda v: (v == WHOLE, rank.get(base(v), len(rank)), base(v), v))
 
 
 def sort_paper(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
@@ -75,8 +78,11 @@ def sort_paper(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
 
 
 def display_method(name: str) -> str:
+    """``FB``, ``SF-LAP``; a variant as ``FB [paper_code]``."""
     names = {method_id(d): d for d in dict.fromkeys(paper_results()["method"])}
-    return names.get(name, name)
+    base = base_method(name)
+    shown = names.get(base, base)
+    return f"{shown} [{name[len(base) + 1:-1]}]" if name != base else shown
 
 
 def display(value: str, column: str) -> str:
@@ -302,13 +308,24 @@ def to_csv(frame: pd.DataFrame) -> str:
     return frame[columns].to_csv(index=False, lineterminator="\n")
 
 
-def paper_comparison(cells: pd.DataFrame, paper: pd.DataFrame | None = None) -> pd.DataFrame:
+def paper_comparison(cells: pd.DataFrame, paper: pd.DataFrame | None = None,
+                     run_best: pd.DataFrame | None = None,
+                     settings: pd.DataFrame | None = None) -> pd.DataFrame:
     """This run's numbers beside the paper's, for the (regime, dataset, domain, task, method)
-    both have. Ours: the "best" protocol (the paper's), with "last" beside it; only ExORL data.
+    both have (a variant ``fb[paper_code]`` is compared with the paper's FB too); only ExORL
+    data.
 
-    Columns: regime, dataset, domain, task, method, ours_mean, ours_std, n_seeds, step,
-    ours_last_mean, ours_last_std, paper_mean, paper_std, diff (ours_mean - paper_mean).
+    Ours under both "best" rules, labelled: ``ours_mean`` (the paper's: the step with the
+    highest seed-averaged domain score) and ``ours_run_best_mean`` (each run's own best step,
+    as the references' training loops keep it; from ``scores.run_best_results``), with "last"
+    beside them. ``diff`` = ours_mean - paper_mean, also in units of the paper's std
+    (``diff_paper_std``) and of the half-width of our 95 % CI of the seed mean (Student t,
+    ``ci_low``/``ci_high``; ``diff_ci``). With ``settings`` (``like_for_like.cell_settings``),
+    ``like_for_like``, ``reasons`` and ``reward_set`` say whether the cell was made as the
+    paper's number was.
     """
+    from analysis import like_for_like  # noqa: PLC0415 (imports the records layer)
+
     paper = paper_results() if paper is None else paper
     if "method_id" not in paper:
         paper = paper.assign(method_id=paper["method"].map(method_id))
@@ -318,55 +335,114 @@ def paper_comparison(cells: pd.DataFrame, paper: pd.DataFrame | None = None) -> 
         columns={"mean": "ours_mean", "std": "ours_std"})
     last = ours[ours["protocol"] == "last"][[*key, "mean", "std"]].rename(
         columns={"mean": "ours_last_mean", "std": "ours_last_std"})
-    theirs = paper.rename(columns={"mean": "paper_mean", "std": "paper_std"}).drop(
-        columns="method").rename(columns={"method_id": "method"})
-    out = best.merge(last, on=key, how="left").merge(theirs, on=key, how="inner")
+    out = best.merge(last, on=key, how="left")
+    if run_best is not None and len(run_best):
+        picked = run_best[[*key, "mean", "std"]].rename(
+            columns={"mean": "ours_run_best_mean", "std": "ours_run_best_std"})
+        out = out.merge(picked, on=key, how="left")
+    else:
+        out["ours_run_best_mean"] = out["ours_run_best_std"] = float("nan")
+    theirs = paper.rename(columns={"mean": "paper_mean", "std": "paper_std",
+                                   "method_id": "paper_method"}).drop(columns="method")
+    out = out.assign(paper_method=out["method"].map(base_method)).merge(
+        theirs, on=["regime", "dataset", "domain", "task", "paper_method"], how="inner")
+    out = out.drop(columns="paper_method")
     out["diff"] = out["ours_mean"] - out["paper_mean"]
+    out["diff_paper_std"] = out["diff"] / out["paper_std"].where(out["paper_std"] > 0)
+    n = out["n_seeds"].astype(float)
+    half = pd.Series([_t975(k) for k in n], index=out.index) * out["ours_std"] / n.pow(0.5)
+    out["ci_low"], out["ci_high"] = out["ours_mean"] - half, out["ours_mean"] + half
+    out["diff_ci"] = out["diff"] / half.where(half > 0)
+    out = like_for_like.mark(out, settings)
     return sort_paper(out, ["regime", "dataset", "domain", "task", "method"])
 
 
+def _t975(n: float) -> float:
+    """The 97.5 % quantile of Student's t with n - 1 degrees of freedom (NaN below 2 seeds)."""
+    if not n >= 2:
+        return float("nan")
+    from scipy.stats import t  # noqa: PLC0415
+
+    return float(t.ppf(0.975, n - 1))
+
+
+def _signed(value: float, decimals: int) -> str:
+    return MISSING if pd.isna(value) else f"{value:+.{decimals}f}"
+
+
+def _like(row: pd.Series) -> str:
+    value = row["like_for_like"]
+    if pd.isna(value):
+        return "?"
+    return "yes" if value else "no"
+
+
 def comparison_markdown(comparison: pd.DataFrame, decimals: int = 0) -> str:
-    lines = ["### This run vs the paper (best evaluation protocol, as the paper; last beside it)",
-             "", "| Regime | Dataset | Domain | Task | Method | ours (best) | ours (last) | "
-             "paper | ours − paper | seeds |", "|:--|:--|:--|:--|:--|--:|--:|--:|--:|--:|"]
+    lines = ["### This run vs the paper", "",
+             "ours (best): the paper's rule, the step with the highest seed-averaged domain "
+             "score; ours (run best): each run's own best step, as the references' loops keep "
+             "it (higher); ours (last): the last evaluation. ours − paper: with the best rule, "
+             "also in paper stds and in half-widths of our 95 % CI of the seed mean (|x| < 1: "
+             "the paper's mean lies inside). like-for-like: made as the paper's number was "
+             "(docs/replication.md); where not, why.", "",
+             "| Regime | Dataset | Domain | Task | Method | like-for-like | ours (best) | "
+             "ours (run best) | ours (last) | paper | ours − paper | in paper stds | "
+             "in our CIs | seeds | reward set | why not like-for-like |",
+             "|:--|:--|:--|:--|:--|:--|--:|--:|--:|--:|--:|--:|--:|--:|:--|:--|"]
+
+    def pair(mean: str, std: str, r: pd.Series) -> str:
+        return MISSING if pd.isna(r[mean]) else _fmt(r[mean], r[std], decimals)
+
     for _, r in comparison.iterrows():
-        last = (MISSING if pd.isna(r["ours_last_mean"]) else
-                _fmt(r["ours_last_mean"], r["ours_last_std"], decimals))
         lines.append(
             f"| {r['regime']} | {display(r['dataset'], 'dataset')} | "
             f"{display(r['domain'], 'domain')} | {display(r['task'], 'task')} | "
-            f"{display_method(r['method'])} | {_fmt(r['ours_mean'], r['ours_std'], decimals)} | "
-            f"{last} | {_fmt(r['paper_mean'], r['paper_std'], decimals)} | "
-            f"{r['diff']:+.{decimals}f} | {int(r['n_seeds'])} |")
+            f"{display_method(r['method'])} | {_like(r)} | "
+            f"{_fmt(r['ours_mean'], r['ours_std'], decimals)} | "
+            f"{pair('ours_run_best_mean', 'ours_run_best_std', r)} | "
+            f"{pair('ours_last_mean', 'ours_last_std', r)} | "
+            f"{_fmt(r['paper_mean'], r['paper_std'], decimals)} | "
+            f"{r['diff']:+.{decimals}f} | {_signed(r['diff_paper_std'], 2)} | "
+            f"{_signed(r['diff_ci'], 2)} | {int(r['n_seeds'])} | {r['reward_set']} | "
+            f"{r['reasons']} |")
     if comparison.empty:
         lines.append("| (no cell in common with the paper: ExORL rnd/aps/proto/diayn only) |"
-                     + " |" * 9)
+                     + " |" * 15)
     return "\n".join(lines) + "\n"
 
 
 def comparison_latex(comparison: pd.DataFrame, decimals: int = 0) -> str:
     """The comparison as a ``longtable`` (it runs over pages at full scale; needs longtable and
-    booktabs)."""
+    booktabs); rows not like-for-like carry a dagger, their reasons in the CSV and Markdown."""
     header = (r"\textbf{Regime} & \textbf{Dataset} & \textbf{Domain} & \textbf{Task} & "
-              r"\textbf{Method} & \textbf{ours (best)} & \textbf{paper} & \textbf{diff} \\")
-    lines = [r"\begin{longtable}{lllll|ccc}",
-             r"\caption{\small This run vs the paper (best evaluation protocol, as the paper; "
-             r"mean $\pm$ std over seeds).}\label{tab:zsrl-paper-comparison} \\", r"\toprule",
+              r"\textbf{Method} & \textbf{ours (best)} & \textbf{ours (run best)} & "
+              r"\textbf{paper} & \textbf{diff} & \textbf{diff / paper std} \\")
+    lines = [r"\begin{longtable}{lllll|ccccc}",
+             r"\caption{\small This run vs the paper (mean $\pm$ std over seeds). ours (best): "
+             r"the paper's rule (one step per cell, by the seed mean); ours (run best): each "
+             r"run's own best step. $^\dagger$: not like-for-like with the paper (reasons in "
+             r"paper\_comparison.csv).}\label{tab:zsrl-paper-comparison} \\", r"\toprule",
              header, r"\midrule", r"\endfirsthead", r"\toprule", header, r"\midrule",
              r"\endhead"]
     for _, r in comparison.iterrows():
         ours = _fmt(r["ours_mean"], r["ours_std"], decimals).replace("±", r"$\pm$")
+        run_best = (MISSING if pd.isna(r["ours_run_best_mean"]) else
+                    _fmt(r["ours_run_best_mean"], r["ours_run_best_std"], decimals)
+                    .replace("±", r"$\pm$"))
         theirs = _fmt(r["paper_mean"], r["paper_std"], decimals).replace("±", r"$\pm$")
+        dagger = r"$^\dagger$" if _like(r) == "no" else ""
         cells = [r["regime"], display(r["dataset"], "dataset"), display(r["domain"], "domain"),
                  display(r["task"], "task"), display_method(r["method"])]
-        lines.append(" & ".join(_tex_escape(c) for c in cells)
-                     + f" & {ours} & {theirs} & ${r['diff']:+.{decimals}f}$ \\\\")
+        lines.append(" & ".join(_tex_escape(c) for c in cells) + dagger
+                     + f" & {ours} & {run_best} & {theirs} & ${r['diff']:+.{decimals}f}$ & "
+                     f"${_signed(r['diff_paper_std'], 2)}$ \\\\")
     lines += [r"\bottomrule", r"\end{longtable}"]
     return "\n".join(lines) + "\n"
 
 
 def write_tables(cells: pd.DataFrame, out_dir: str | Path, methods: Sequence[str] | None = None,
-                 compare: bool = True, decimals: int = 0) -> dict[str, Path]:
+                 compare: bool = True, decimals: int = 0, run_best: pd.DataFrame | None = None,
+                 settings: pd.DataFrame | None = None) -> dict[str, Path]:
     """Every table of ``cells`` as .md/.tex/.csv under ``out_dir``; {name: path}.
 
     Names: ``domains_<regime>_<protocol>``, ``tasks_<regime>_<protocol>``,
@@ -388,7 +464,7 @@ def write_tables(cells: pd.DataFrame, out_dir: str | Path, methods: Sequence[str
                     write_text(path, text)
                     written[f"{name}.{ext}"] = path
     if compare:
-        comparison = paper_comparison(cells)
+        comparison = paper_comparison(cells, run_best=run_best, settings=settings)
         for ext, text in (("md", comparison_markdown(comparison, decimals)),
                           ("tex", comparison_latex(comparison, decimals)),
                           ("csv", comparison.to_csv(index=False, lineterminator="\n"))):

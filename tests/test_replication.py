@@ -15,7 +15,8 @@ from zsrl_bench.data.reward_set import reward_sets
 from zsrl_bench.data.sources import load_dataset_raw
 from zsrl_bench.envs import get_domain, make_env
 from zsrl_bench.envs.batch import EnvBatch
-from zsrl_bench.training.config import TrainConfig, check_train_config, reward_set_rule
+from zsrl_bench.records.runs import reward_set_rule
+from zsrl_bench.training.config import TrainConfig, check_train_config
 from zsrl_bench.training.replication import reward_tasks
 from zsrl_bench.training.trainer import Trainer, config_difference, expected_config_yaml
 

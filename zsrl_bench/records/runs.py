@@ -169,3 +169,19 @@ def regime_name(subsample: int | None) -> str:
     if not subsample:
         return "full"
     return f"{subsample // 1000}k" if subsample % 1000 == 0 else f"sub{subsample}"
+
+
+# config.yaml written before a field existed: the value that field's behaviour had then (a
+# missing key not listed here reads as the field's default)
+LEGACY_TRAIN_VALUES: dict[str, Any] = {"reward_set_seed": 0}
+
+
+def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
+    """A config.yaml ``train`` section with the fields it predates filled in as they behaved."""
+    return {**{k: v for k, v in LEGACY_TRAIN_VALUES.items() if k not in train}, **train}
+
+
+def reward_set_rule(train: dict[str, Any]) -> str:
+    """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``."""
+    seed = with_legacy_values(train).get("reward_set_seed")
+    return "run seed" if seed is None else f"fixed seed {seed}"

@@ -80,9 +80,6 @@ def default_run_dir(cfg: TrainConfig) -> Path:
     return (method / cfg.variant if cfg.variant else method) / f"seed_{cfg.seed}"
 
 
-# config.yaml written before a field existed: the value that field's behaviour had then (a
-# missing key not listed here reads as the field's default)
-LEGACY_TRAIN_VALUES: dict[str, Any] = {"reward_set_seed": 0}
 _VARIANT = re.compile(r"[A-Za-z0-9][\w.\-]*")
 
 
@@ -116,14 +113,3 @@ def check_train_config(cfg: TrainConfig) -> None:
     if cfg.variant is not None and not _VARIANT.fullmatch(cfg.variant):
         raise ConfigError(f"variant={cfg.variant!r}: use letters, digits, '_', '-' and '.' "
                           f"(it names a folder), starting with a letter or digit")
-
-
-def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
-    """A config.yaml ``train`` section with the fields it predates filled in as they behaved."""
-    return {**{k: v for k, v in LEGACY_TRAIN_VALUES.items() if k not in train}, **train}
-
-
-def reward_set_rule(train: dict[str, Any]) -> str:
-    """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``."""
-    seed = with_legacy_values(train).get("reward_set_seed")
-    return "run seed" if seed is None else f"fixed seed {seed}"

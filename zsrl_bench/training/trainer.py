@@ -37,6 +37,7 @@ from zsrl_bench.records.runs import (
     now,
     package_versions,
     source_state,
+    with_legacy_values,
 )
 from zsrl_bench.training.config import (
     LOCATION_FIELDS,
@@ -45,7 +46,6 @@ from zsrl_bench.training.config import (
     check_train_config,
     default_run_dir,
     regime,
-    with_legacy_values,
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
