@@ -122,3 +122,20 @@ def test_a_sweep_with_a_per_method_option_round_trips_through_save_grid(capsys,
     composed = {repr(train_config(compose(SCHEMAS["train"], shlex.split(line)[2:]).config))
                 for line in lines}
     assert composed == {repr(c.config) for c in cells(spec)}
+
+
+def test_replication_doc_commands_run(capsys) -> None:
+    """Every command of docs/replication.md's example block runs as printed."""
+    import re
+
+    from zsrl_bench import cli
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "replication.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", doc, re.S)
+    assert block, "docs/replication.md lost its commands"
+    commands = [line.split("#")[0].split() for line in block.group(1).splitlines() if line]
+    assert len(commands) == 4
+    for words in commands:
+        assert words[0] == "zsrl"
+        assert cli.main(words[1:]) == 0, words
+    capsys.readouterr()
