@@ -37,7 +37,7 @@ import yaml
 
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.records.runs import regime_name
+from zsrl_bench.records.runs import method_label, regime_name
 
 POOL_KEY = ["method", "domain", "dataset", "regime"]  # what a table entry pools over seeds
 RUN_KEY = [*POOL_KEY, "seed"]  # one run of a grid
@@ -105,12 +105,6 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     except yaml.YAMLError as err:
         raise UserError(f"{path} is not valid YAML ({str(err).splitlines()[0]}); fix or remove "
                         f"that run") from None
-
-
-def method_label(algorithm: str, variant: str | None) -> str:
-    """A run's method as tables pool and show it: ``fb``, or ``fb[paper_code]`` for a variant
-    (its own column beside the plain method's)."""
-    return f"{algorithm}[{variant}]" if variant else algorithm
 
 
 def base_method(label: str) -> str:

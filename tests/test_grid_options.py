@@ -139,3 +139,36 @@ def test_replication_doc_commands_run(capsys) -> None:
         assert words[0] == "zsrl"
         assert cli.main(words[1:]) == 0, words
     capsys.readouterr()
+
+
+def test_a_grid_with_variants_trains_reports_and_shows_both(capsys, tmp_path: Path,
+                                                            collected_root: Path) -> None:
+    """Two variants of one cell train into their own folders, `zsrl status` names them, and
+    `zsrl report` shows each as its own method with the reward-set rule it used."""
+    from analysis.store import load_store
+    from zsrl_bench import cli
+
+    grid = _grid(tmp_path, f"""name: variants
+methods: [fb]
+domains: [walker]
+datasets: [random]
+seeds: [0]
+source: local
+train: {{steps: 10, eval_every: 10, eval_episodes: 2, log_every: 5, preset: tiny,
+        reward_set_size: 200, tasks: [stand], data_root: {collected_root}}}
+variants:
+  per_run: {{variant: null}}
+  fixed: {{reward_set_seed: 0}}
+""")
+    results = tmp_path / "results"
+    args = [f"grid={grid}", f"results_root={results}"]
+    assert cli.main(["grid", *args, "workers=1", "progress_every=0"]) == 0
+    assert cli.main(["status", *args]) == 0
+    out = capsys.readouterr().out
+    assert "fb[fixed]" in out and "total: 2 finished" in out
+    assert cli.main(["report", *args, "reps=100"]) == 0
+    store = load_store(results)
+    assert sorted(store.runs["method"].astype(str)) == ["fb", "fb[fixed]"]
+    assert (results / "runs/walker/local-random/full/fb/fixed/seed_0/final.json").is_file()
+    html = (results / "reports" / "variants" / "report.html").read_text()
+    assert "FB [fixed]" in html

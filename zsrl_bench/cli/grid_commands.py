@@ -170,7 +170,8 @@ class StatusConfig:
 def run_status(cfg: StatusConfig) -> None:
     spec, all_cells, missing = _grid_cells(cfg)
     counts: dict[str, int] = {}
-    print(f"{'method':<8s} {'domain':<10s} {'dataset':<8s} {'regime':<6s} {'seed':>4s} "
+    width = max([8, *(len(c.method_label) for c in all_cells)])
+    print(f"{'method':<{width}s} {'domain':<10s} {'dataset':<8s} {'regime':<6s} {'seed':>4s} "
           f"{'state':<12s} {'progress':>18s}  error")
     for cell in all_cells:
         if cell.method in missing:
@@ -184,8 +185,8 @@ def run_status(cfg: StatusConfig) -> None:
                 done = min(s.step, s.steps)
                 progress = f"{done}/{s.steps} ({100 * done / max(s.steps, 1):.0f}%)"
         counts[state] = counts.get(state, 0) + 1
-        print(f"{cell.method:<8s} {cell.domain:<10s} {cell.dataset:<8s} {cell.regime:<6s} "
-              f"{cell.seed:>4d} {state:<12s} {progress:>18s}  {error}")
+        print(f"{cell.method_label:<{width}s} {cell.domain:<10s} {cell.dataset:<8s} "
+              f"{cell.regime:<6s} {cell.seed:>4d} {state:<12s} {progress:>18s}  {error}")
     print("total: " + ", ".join(f"{n} {state}" for state, n in sorted(counts.items())))
 
 
@@ -205,7 +206,7 @@ def run_report(cfg: ReportConfig) -> None:
     if stale:
         _say(f"report: leaving out {len(stale)} stale cell(s) whose records hold another config "
              f"than the grid (`zsrl status grid={cfg.grid}` lists them)")
-    wanted = {(c.method, c.domain, c.dataset, c.regime, c.seed, c.config.source)
+    wanted = {(c.method_label, c.domain, c.dataset, c.regime, c.seed, c.config.source)
               for c in all_cells if c not in stale}
     out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps)
     print(f"report of grid {spec.name}: {out.get('out_dir', '')}")

@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.records.runs import method_label
 from zsrl_bench.training.config import (
     TrainConfig,
     check_train_config,
@@ -112,9 +113,13 @@ class Cell:
     def regime(self) -> str:
         return regime(self.config)
 
+    @property
+    def method_label(self) -> str:
+        """``fb``, or ``fb[<variant>]`` for a variant's cell (as reports name it)."""
+        return method_label(self.method, self.config.variant)
+
     def label(self) -> str:
-        method = f"{self.method}[{self.config.variant}]" if self.config.variant else self.method
-        return f"{method} {self.domain}/{self.dataset} {self.regime} seed {self.seed}"
+        return f"{self.method_label} {self.domain}/{self.dataset} {self.regime} seed {self.seed}"
 
     def argv(self) -> list[str]:
         """``zsrl train`` overrides reproducing this cell (defaults omitted; ``agent.<key>=`` one

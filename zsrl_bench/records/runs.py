@@ -185,3 +185,9 @@ def reward_set_rule(train: dict[str, Any]) -> str:
     """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``."""
     seed = with_legacy_values(train).get("reward_set_seed")
     return "run seed" if seed is None else f"fixed seed {seed}"
+
+
+def method_label(algorithm: str, variant: str | None) -> str:
+    """A run's method as status and reports show it: ``fb``, or ``fb[paper_code]`` for a grid
+    variant (its own report column beside the plain method's)."""
+    return f"{algorithm}[{variant}]" if variant else algorithm
