@@ -111,10 +111,15 @@ def test_a_sweep_with_a_per_method_option_round_trips_through_save_grid(capsys,
 
     path = tmp_path / "mine.yaml"
     args = ["train", "-m", "algorithm=fb,hilp", "agent.batch_size=512", "seed=0,1",
-            "domain=walker,jaco", "steps=50", f"results_root={tmp_path}", f"save_grid={path}",
-            "dry_run=true"]
-    assert cli.main(args) == 0
-    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("zsrl ")]
+            "domain=walker,jaco", "steps=50", f"results_root={tmp_path}", f"save_grid={path}"]
+    from zsrl_bench.cli.sweep import grid_text, save_grid, sweep_cells, sweep_commands, sweep_grid
+
+    sweep, commands = sweep_commands(args[2:])
+    save_grid(path, grid_text(sweep_grid("mine", sweep_cells(sweep, commands),
+                                         commands[0].slurm)))
+    assert cli.main([*args, "dry_run=true"]) == 0  # the same file: accepted, not rewritten
+    lines = [line for line in capsys.readouterr().out.splitlines()
+             if line.startswith("zsrl train")]
     spec = load_grid(str(path))
     assert spec.method_train == {"hilp": {"agent": {"batch_size": 512}}}
     assert spec.train == {"steps": 50, "results_root": str(tmp_path)}

@@ -202,7 +202,12 @@ def test_save_grid_round_trips(capsys, tmp_path: Path) -> None:
     path = tmp_path / "grids" / "mine.yaml"
     args = ["algorithm=fb,vcfb", "seed=0,1", "domain=walker,quadruped", "preset=tiny",
             "steps=50", f"results_root={tmp_path}", f"save_grid={path}"]
-    lines = dry_run(capsys, *args)
+    out = dry_run(capsys, *args)
+    assert not path.exists()  # a dry run writes nothing: it prints the file it would write
+    marker = out.index(f"# dry run: grid file {path} not written; it would hold:")
+    lines = [line for line in out if line.startswith("zsrl train")]
+    path.parent.mkdir()
+    path.write_text("\n".join(out[marker + 1:out.index(lines[0])]) + "\n")
     spec = load_grid(str(path))
     assert spec.name == "mine" and spec.methods == ["fb", "vcfb"]
     assert spec.domains == ["walker", "quadruped"] and spec.seeds == [0, 1]

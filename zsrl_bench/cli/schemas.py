@@ -33,7 +33,8 @@ class TrainCommand(LaunchOptions, TrainConfig):
     """``zsrl train``: one run's options, and (with ``-m``) how the sweep's cells run."""
 
     save_grid: str | None = option(None, "with -m: also write the sweep as a grid file (for zsrl "
-                                         "status/report grid=<path>)")
+                                         "status/report grid=<path>); not in a dry run")
+    overwrite: bool = option(False, "with save_grid=: replace an existing grid file")
     slurm: SlurmSpec = option(help="with -m launcher=slurm: submitit settings, e.g. "
                                    "slurm.partition=gpu", factory=SlurmSpec)
 

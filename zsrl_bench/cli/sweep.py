@@ -22,7 +22,15 @@ from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS, TrainCommand, train_co
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.compose import Sweep, compose, expand_sweep
 from zsrl_bench.core.config import ConfigError, to_dict
-from zsrl_bench.launch.grid import GRID_OWNED, Cell, CellRule, GridSpec, cells, load_grid
+from zsrl_bench.launch.grid import (
+    GRID_DIR,
+    GRID_OWNED,
+    Cell,
+    CellRule,
+    GridSpec,
+    cells,
+    load_grid,
+)
 from zsrl_bench.training.config import LOCATION_FIELDS, TrainConfig, default_run_dir
 
 # keys the default run directory names: sweeping them needs no extra folder level
@@ -181,17 +189,45 @@ def sweep_grid(name: str, sweep_cells_: list[Cell], slurm: Any) -> GridSpec:
     return spec
 
 
-def save_grid(path: Path, spec: GridSpec) -> None:
-    """Write the grid file atomically, then read it back as ``zsrl grid`` would."""
+def grid_text(spec: GridSpec) -> str:
+    """The YAML text of a sweep's grid file."""
     data = to_dict(spec)
     data.pop("collect")
     for key in ("domain_train", "method_train", "cell_train", "variants"):
         if not data[key]:
             data.pop(key)
-    text = "# saved from a `zsrl train -m` sweep\n" + OmegaConf.to_yaml(data)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_open(path, "w") as f:
-        f.write(text)
+    return "# saved from a `zsrl train -m` sweep\n" + OmegaConf.to_yaml(data)
+
+
+def check_grid_target(path: Path, text: str, overwrite: bool) -> None:
+    """save_grid= writes a .yaml file: never a shipped grid or a folder; a file that exists with
+    other contents only with ``overwrite=true`` (the same contents: a rerun, nothing changes)."""
+    if path.suffix not in (".yaml", ".yml"):
+        raise ConfigError(f"save_grid={path}: give a path ending in .yaml")
+    if path.resolve().parent == GRID_DIR.resolve():
+        raise ConfigError(f"save_grid={path}: that is a grid shipped with zsrl-bench; save the "
+                          f"sweep under another path")
+    if path.is_dir():
+        raise ConfigError(f"save_grid={path}: is a folder; give a file path ending in .yaml")
+    if path.exists() and not overwrite and _read(path) != text:
+        raise ConfigError(f"save_grid={path}: the file exists with other contents; pass "
+                          f"overwrite=true to replace it, or choose another path")
+
+
+def _read(path: Path) -> str | None:
+    try:
+        return path.read_text()
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def save_grid(path: Path, text: str) -> None:
+    """Write the grid file atomically (unless it holds ``text`` already), then read it back as
+    ``zsrl grid`` would."""
+    if _read(path) != text:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_open(path, "w") as f:
+            f.write(text)
     load_grid(str(path))
 
 
@@ -206,10 +242,17 @@ def run_sweep(args: list[str], say: Any) -> None:
     if options.save_grid:
         path = Path(options.save_grid)
         if path.suffix not in (".yaml", ".yml"):
-            raise ConfigError(f"save_grid={options.save_grid}: give a path ending in .yaml")
+            raise ConfigError(f"save_grid={path}: give a path ending in .yaml")
         spec = sweep_grid(name, all_cells, options.slurm)
-        save_grid(path, spec)
-        say(f"grid file {path}: `zsrl status grid={path}` and `zsrl report grid={path}` read it")
+        text = grid_text(spec)
+        check_grid_target(path, text, options.overwrite)
+        if options.dry_run:
+            print(f"# dry run: grid file {path} not written; it would hold:")
+            print(text, end="")
+        else:
+            save_grid(path, text)
+            say(f"grid file {path}: `zsrl status grid={path}` and `zsrl report grid={path}` "
+                f"read it")
     if options.dry_run:
         for cell in all_cells:
             print(cell.command())

@@ -191,3 +191,40 @@ def method_label(algorithm: str, variant: str | None) -> str:
     """A run's method as status and reports show it: ``fb``, or ``fb[paper_code]`` for a grid
     variant (its own report column beside the plain method's)."""
     return f"{algorithm}[{variant}]" if variant else algorithm
+
+
+# what a run folder may hold before its trainer writes config.yaml: a launcher's log and
+# failure record, the lock, a progress file
+_PRE_RECORD_FILES = frozenset({".lock", "train.log", "meta.json", "progress.json", "error.txt"})
+
+
+def check_run_folder(path: Path) -> None:
+    """Refuse to train into a folder that is neither empty, nor new, nor a run record of this
+    project (config.yaml with a ``train:`` section, or only what a launcher writes first): a
+    dataset folder or anything else keeps its files (its meta.json is not replaced)."""
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise UserError(f"run_dir={path}: is a file, not a folder; choose another run_dir=")
+    entries = {entry.name for entry in path.iterdir()}
+    config = path / "config.yaml"
+    if config.is_file():
+        try:
+            import yaml  # noqa: PLC0415
+
+            train = (yaml.safe_load(config.read_text()) or {}).get("train")
+        except Exception:  # noqa: BLE001 - any unreadable file: not our record
+            train = None
+        if isinstance(train, dict):
+            return
+    elif entries <= _PRE_RECORD_FILES:
+        meta = path / "meta.json"
+        try:
+            ours = not meta.is_file() or "status" in json.loads(meta.read_text())
+        except (OSError, ValueError, TypeError):
+            ours = False
+        if ours:
+            return
+    raise UserError(f"run_dir={path}: holds files that are not a zsrl-bench run record "
+                    f"({', '.join(sorted(entries)[:3])}{', ...' if len(entries) > 3 else ''}); "
+                    f"choose an empty or new folder")

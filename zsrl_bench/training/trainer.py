@@ -34,6 +34,7 @@ from zsrl_bench.records.lock import RunLock
 from zsrl_bench.records.runs import (
     EVAL_COLUMNS,
     RunRecord,
+    check_run_folder,
     now,
     package_versions,
     source_state,
@@ -231,6 +232,7 @@ class Trainer:
 
     def run(self) -> dict[str, Any]:
         """Train (or resume) to ``steps`` holding the run's lock; returns meta.json's content."""
+        check_run_folder(self.record.path)
         with RunLock(self.record.path):
             return self._run()
 
