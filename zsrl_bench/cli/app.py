@@ -22,6 +22,7 @@ from zsrl_bench.cli.grid_commands import (
     run_report,
     run_status,
 )
+from zsrl_bench.core import signals
 from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.launch.runner import EXIT_LOCKED
 from zsrl_bench.records.lock import RunLocked
@@ -181,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
 
             print(command_help(name, cmd.config_cls, cmd.help))
             return 0
-        return _run_command(name, cmd, flags, overrides)
+        with signals.handling():  # SIGTERM (Slurm's preemption) stops as Ctrl-C does
+            return _run_command(name, cmd, flags, overrides)
     except BrokenPipeError:  # e.g. `zsrl grid dry_run=true | head`
         sys.stderr.close()
         return 0
@@ -194,12 +196,13 @@ def main(argv: list[str] | None = None) -> int:
     except RunFailed as err:
         print(f"zsrl {name}: {err}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         resumes = ("a download continues from its partial file" if name == "download" else
                    "a run continues from its last checkpoint")
-        print(f"zsrl {name}: interrupted; rerun the same command to resume ({resumes})",
-              file=sys.stderr)
-        return 130
+        what = getattr(err, "message", "") or f"rerun the same command to resume ({resumes})"
+        signame = f" ({err.name})" if isinstance(err, signals.Interrupted) else ""
+        print(f"zsrl {name}: interrupted{signame}; {what}", file=sys.stderr)
+        return err.exit_code if isinstance(err, signals.Interrupted) else 130
     except OSError as err:  # e.g. a full disk while collecting: say which file, not a traceback
         where = f" ({err.filename})" if err.filename else ""
         print(f"zsrl {name}: error: {err.strerror or err}{where}; free space or fix the path and "

@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from zsrl_bench.core import signals
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch.grid import Cell, GridSpec
 from zsrl_bench.records.lock import RunLocked, is_locked
@@ -65,7 +66,7 @@ def cell_state(cell: Cell) -> CellState:
         return CellState("running", step, steps)
     if meta.get("status") == "failed":
         return CellState("failed", step, steps, meta.get("error"))
-    if meta.get("status") == "running":  # its process died without a word: resumable
+    if meta.get("status") in ("running", "interrupted"):  # stopped or died: resumable
         return CellState("interrupted", step, steps)
     return CellState("pending", step, steps)
 
@@ -88,12 +89,55 @@ def visible_gpus(cells: Sequence[Cell]) -> list[str]:
     return [str(i) for i in range(torch.cuda.device_count())]
 
 
-def run_cell_subprocess(cell: Cell, threads: int,
-                        gpu: str | None = None) -> tuple[Cell, int, float]:
+class Stopper:
+    """A launch's stop switch: a stop signal sets it and goes on to every running worker (each
+    records ``interrupted`` at its last checkpoint and exits); no cell starts after it."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._procs: set[subprocess.Popen] = set()
+        self._lock = threading.Lock()
+
+    @property
+    def stopping(self) -> bool:
+        return self.signum is not None
+
+    def __call__(self, signum: int, frame: object) -> None:  # the signal handler
+        with self._lock:
+            first = self.signum is None
+            self.signum = self.signum or signum
+            procs = list(self._procs)
+        if first:
+            for proc in procs:
+                _signal(proc, signum)
+
+    def started(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.add(proc)
+            late = self.signum
+        if late is not None:  # the signal came while this worker was starting
+            _signal(proc, late)
+
+    def ended(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._procs.discard(proc)
+
+
+def _signal(proc: subprocess.Popen, signum: int) -> None:
+    try:
+        proc.send_signal(signum)
+    except ProcessLookupError:  # it has just exited
+        pass
+
+
+def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
+                        stopper: Stopper | None = None) -> tuple[Cell, int, float]:
     """Run one cell as ``python -m zsrl_bench.cli train ...``; output goes to its train.log.
 
     ``gpu``: for a ``device=cuda`` cell, the one GPU the process sees (``CUDA_VISIBLE_DEVICES``),
     so parallel workers do not all land on GPU 0; the cell's config keeps ``device=cuda``.
+    The worker runs in its own session, so a terminal's Ctrl-C reaches the launcher alone, which
+    passes it on once (``stopper``).
     """
     cell.run_dir.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
@@ -101,11 +145,23 @@ def run_cell_subprocess(cell: Cell, threads: int,
         env["CUDA_VISIBLE_DEVICES"] = gpu
     began = time.perf_counter()
     with (cell.run_dir / "train.log").open("a") as log:
-        code = subprocess.call([sys.executable, "-m", "zsrl_bench.cli", "train", *cell.argv(),
-                                "progress=false"], stdout=log, stderr=subprocess.STDOUT, env=env)
-    if code not in (0, EXIT_LOCKED):
+        proc = subprocess.Popen([sys.executable, "-m", "zsrl_bench.cli", "train", *cell.argv(),
+                                 "progress=false"], stdout=log, stderr=subprocess.STDOUT,
+                                env=env, start_new_session=stopper is not None)
+        if stopper is not None:
+            stopper.started(proc)
+        try:
+            code = proc.wait()
+        finally:
+            if stopper is not None:
+                stopper.ended(proc)
+    stopped = stopper is not None and stopper.stopping  # its record says interrupted, if any
+    if code not in (0, EXIT_LOCKED, *INTERRUPTED_CODES) and not stopped:
         record_failure(cell, code)
     return cell, code, time.perf_counter() - began
+
+
+INTERRUPTED_CODES = (130, 143)  # a worker stopped by SIGINT / SIGTERM (its record says so)
 
 
 def record_failure(cell: Cell, code: int) -> None:
@@ -259,21 +315,29 @@ def launch_local(cells: Sequence[Cell], workers: int,
     slots: queue.SimpleQueue[int] = queue.SimpleQueue()  # worker slot i runs on GPU i (mod count)
     for slot in range(max(1, workers)):
         slots.put(slot)
-    with ProgressBoard(say, progress_every, live) as board, \
+    stopper = Stopper()
+    with signals.handling(stopper), ProgressBoard(say, progress_every, live) as board, \
             ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
 
-        def run(cell: Cell) -> tuple[Cell, int, float]:
+        def run(cell: Cell) -> tuple[Cell, int | None, float]:
+            if stopper.stopping:  # told to stop: queued cells do not start
+                return cell, None, 0.0
             board.started(cell)
             slot = slots.get()
             try:
-                return run_cell_subprocess(cell, threads, gpus[slot % len(gpus)] if gpus else None)
+                return run_cell_subprocess(cell, threads, gpus[slot % len(gpus)] if gpus else None,
+                                           stopper)
             finally:
                 slots.put(slot)
                 board.finished(cell)
 
         futures = [pool.submit(run, cell) for cell in todo]
+        stopped = {"interrupted": 0, "not started": 0}
         for done, future in enumerate(futures, 1):
             cell, code, seconds = future.result()
+            if stopper.stopping and code != 0:
+                stopped["not started" if code is None else "interrupted"] += 1
+                continue
             if code == 0:
                 counts["finished"] += 1
                 outcome = "finished"
@@ -287,6 +351,11 @@ def launch_local(cells: Sequence[Cell], workers: int,
                 error = RunRecord(cell.run_dir).read_meta().get("error") or f"exit code {code}"
                 outcome = f"FAILED: {error} (log: {cell.run_dir / 'train.log'})"
             say(f"[{done}/{len(todo)}] {cell.label()}: {outcome} ({seconds:.0f} s)")
+    if stopper.signum is not None:
+        raise signals.Interrupted(stopper.signum, f"{stopped['interrupted']} running cell(s) "
+                                  f"stopped at their last checkpoint, {stopped['not started']} "
+                                  f"not started, {counts['finished']} finished; rerun the same "
+                                  f"command to resume")
     return counts
 
 

@@ -8,7 +8,7 @@ paper: IQM over episodes (trimmed mean, 25 %).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,13 +71,15 @@ def make_eval_envs(domain: str, tasks: Sequence[str], episodes: int, lean: bool 
 def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], episodes: int,
              seed: int, step: int, device: torch.device | str = "cpu",
              goal_by_task: dict[str, torch.Tensor] | None = None,
-             envs: EnvBatch | None = None) -> list[TaskResult]:
+             envs: EnvBatch | None = None,
+             should_stop: Callable[[], None] | None = None) -> list[TaskResult]:
     """Roll out ``episodes`` episodes of each task with the policy pi(., z_task), all at once.
 
     z_by_task: {task: z [d]}. goal_by_task: {task: goal observation [o]} of a goal domain; an
     agent whose ``goal_z_per_step`` is set (SF family: phi(g) - phi(s)) then gets z at every step.
     ``envs``: environments from :func:`make_eval_envs` for these tasks and episodes (built here
     when None); episodes are seeded by (seed, step, task, episode) either way.
+    ``should_stop()``, called between environment steps, may raise to stop (a stop signal).
     """
     tasks = list(z_by_task)
     owners = eval_layout(tasks, episodes)
@@ -89,13 +91,15 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
     goals = None
     if goal_by_task and agent.goal_z_per_step:
         goals = torch.stack([goal_by_task[tasks[t]] for t in owners]).to(device)  # [E, o]
-    returns = rollout(agent, envs, eval_seeds(tasks, episodes, seed, step), z, device, goals)
+    returns = rollout(agent, envs, eval_seeds(tasks, episodes, seed, step), z, device, goals,
+                      should_stop)
     return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
             for t, task in enumerate(tasks)]
 
 
 def rollout(agent: Agent, envs: EnvBatch, seeds: Sequence[int], z: torch.Tensor,
-            device: torch.device | str, goals: torch.Tensor | None = None) -> np.ndarray:
+            device: torch.device | str, goals: torch.Tensor | None = None,
+            should_stop: Callable[[], None] | None = None) -> np.ndarray:
     """Reset ``envs`` with ``seeds`` [E] and step them together until all are done, one
     ``agent.act`` call per step for every active env; returns each env's return [E]. z [E, d];
     with ``goals`` [E, o], z is recomputed at each step by ``agent.infer_z_from_goal_at``.
@@ -104,6 +108,8 @@ def rollout(agent: Agent, envs: EnvBatch, seeds: Sequence[int], z: torch.Tensor,
     obs = envs.reset(seeds)
     active = np.ones(len(envs), dtype=bool)
     while active.any():
+        if should_stop is not None:
+            should_stop()
         idx = np.flatnonzero(active)
         obs_now = torch.as_tensor(obs[idx], device=device)
         z_now = z[idx] if goals is None else agent.infer_z_from_goal_at(obs_now, goals[idx])

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from zsrl_bench.agents import registry
 from zsrl_bench.agents.protocol import Agent, MethodConfig, restore_generator
+from zsrl_bench.core import signals
 from zsrl_bench.core.atomic import atomic_open, write_json
 from zsrl_bench.core.config import ConfigError, build, check_counts, to_dict
 from zsrl_bench.core.errors import RunFailed, UserError
@@ -142,6 +143,7 @@ class Trainer:
         self.dataset_path = dataset_location(cfg.source, cfg.domain, cfg.dataset,
                                              data_root(cfg.data_root))
         self.yaml = config_yaml(cfg, self.algo_cfg)
+        self._stop = signals.StopFlag()
         # the replication switches (training/replication.py): which task's reward scores each
         # task, and whether actions reach the physics scaled
         self.reward_of = reward_tasks(cfg.domain, self.tasks, cfg.replicate_jaco_top_right)
@@ -222,7 +224,7 @@ class Trainer:
                                                   self.cfg.eval_workers)
         results = evaluate(self.agent, self.cfg.domain, z_by_task, self.cfg.eval_episodes,
                            self.cfg.seed, step, self.device, goal_by_task=self.goals or None,
-                           envs=self._eval_envs)
+                           envs=self._eval_envs, should_stop=self._stop.check)
         rows = [{"step": step, "task": r.task, "episode": e, "return": value}
                 for r in results for e, value in enumerate(r.returns)]
         self.record.append_rows(self.record.eval_path, rows)
@@ -264,6 +266,9 @@ class Trainer:
         self._step = start
         try:
             step = self._train_loop(start)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: resumable from the last checkpoint
+            record.update_meta(status="interrupted", ended=now())
+            raise
         except Exception as err:
             # one line: some errors (torch's C++ ones, e.g. a full disk) carry a whole stack
             error = f"{type(err).__name__}: {(str(err).splitlines() or [''])[0]}"
@@ -280,10 +285,16 @@ class Trainer:
         bar = tqdm(total=cfg.steps, initial=start, unit="upd", disable=not cfg.progress,
                    file=sys.stderr, mininterval=1.0, dynamic_ncols=True)
         self._step = start
+        with signals.handling(self._stop):  # a stop signal ends the loop between two updates
+            return self._loop(start, bar, checkpoint_every)
+
+    def _loop(self, start: int, bar: Any, checkpoint_every: int) -> int:
+        cfg = self.cfg
         pending: list[dict[str, Any]] = []
         # updates/s covers update steps only: the clock restarts after evaluations/checkpoints
         tick, since = time.perf_counter(), start
         for step in range(start + 1, cfg.steps + 1):
+            self._stop.check()
             self._step = step
             metrics = self.agent.update(self.dataset.sample(self.batch_size, self.generator))
             bar.update(1)
