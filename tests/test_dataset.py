@@ -287,3 +287,21 @@ def test_transition_index_is_cached_and_equal(walker_copy):
     np.testing.assert_array_equal(again.rows_np,
                                   OfflineDataset(load_raw(walker_copy, WALKER, use_cache=False),
                                                  subsample=500).rows_np)
+
+
+def _load_in_child(path: str) -> float:
+    raw = load_raw(Path(path), get_domain("walker").spec)
+    return float(np.asarray(raw.observations).sum())
+
+
+def test_two_processes_building_one_cache_at_once_both_load(walker_copy):
+    """Two workers starting on a fresh dataset build its cache at the same time: each writes its
+    own temp files, so neither maps a file the other truncated."""
+    import multiprocessing
+
+    expected = float(np.asarray(load_raw(walker_copy, get_domain("walker").spec,
+                                         use_cache=False).observations).sum())
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        sums = pool.map(_load_in_child, [str(walker_copy)] * 4)
+    assert sums == [expected] * 4
+    assert not list(cache_dirs(walker_copy)[0].glob(".*.tmp"))

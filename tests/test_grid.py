@@ -165,21 +165,28 @@ def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "5,7")
     lock, running, seen = threading.Lock(), set(), []
 
-    def fake_call(argv, stdout, stderr, env):
-        gpu = env["CUDA_VISIBLE_DEVICES"]
-        with lock:
-            assert gpu not in running, f"GPU {gpu} given to two cells at once"
-            running.add(gpu)
-            seen.append(gpu)
-        # seed 0 runs long: the free slot (GPU 7) takes seeds 1-3 one after another, which a
-        # GPU chosen by cell index would get wrong
-        time.sleep(0.6 if "seed=0" in argv else 0.1)
-        with lock:
-            running.remove(gpu)
-        assert "device=cuda" in argv
-        return 0
+    class FakeWorker:  # stands in for subprocess.Popen: wait() "trains" the cell
+        def __init__(self, argv, stdout, stderr, env, start_new_session=False):
+            self.argv, self.env = argv, env
 
-    monkeypatch.setattr(runner.subprocess, "call", fake_call)
+        def send_signal(self, signum: int) -> None:
+            raise AssertionError("no signal was sent")
+
+        def wait(self) -> int:
+            gpu = self.env["CUDA_VISIBLE_DEVICES"]
+            with lock:
+                assert gpu not in running, f"GPU {gpu} given to two cells at once"
+                running.add(gpu)
+                seen.append(gpu)
+            # seed 0 runs long: the free slot (GPU 7) takes seeds 1-3 one after another, which
+            # a GPU chosen by cell index would get wrong
+            time.sleep(0.6 if "seed=0" in self.argv else 0.1)
+            with lock:
+                running.remove(gpu)
+            assert "device=cuda" in self.argv
+            return 0
+
+    monkeypatch.setattr(runner.subprocess, "Popen", FakeWorker)
     counts = launch_local(grid_cells, workers=2, say=lambda _: None)
     assert counts["finished"] == 4
     assert sorted(seen) == ["5", "7", "7", "7"]

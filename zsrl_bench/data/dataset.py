@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,9 +137,13 @@ def _build_cache(cache: Path, files: list[Path], spec: DomainSpec) -> None:
                 shutil.rmtree(old, ignore_errors=True)
     cache.mkdir(parents=True, exist_ok=True)
     temps: dict[str, Path] = {}
+    # temp names of this process alone: two workers building one cache at once each write
+    # their own files (equal contents) and the last rename wins, instead of truncating the
+    # other's memory-mapped file under it
+    tag = f"{os.getpid()}.{uuid.uuid4().hex[:8]}"
 
     def allocate(name: str, shape: tuple[int, ...], dtype: type) -> np.ndarray:
-        temps[name] = cache / f".{name}.npy.tmp"
+        temps[name] = cache / f".{name}.npy.{tag}.tmp"
         return np.lib.format.open_memmap(temps[name], mode="w+", dtype=dtype, shape=shape)
 
     try:
@@ -147,7 +152,7 @@ def _build_cache(cache: Path, files: list[Path], spec: DomainSpec) -> None:
             if name in temps:
                 array.flush()
             else:  # small arrays (episode starts) are written whole
-                temps[name] = cache / f".{name}.npy.tmp"
+                temps[name] = cache / f".{name}.npy.{tag}.tmp"
                 with temps[name].open("wb") as handle:  # a handle: np.save adds no suffix
                     np.save(handle, array)
         del arrays
