@@ -25,6 +25,7 @@ from analysis.store import (
     RUN_KEY,
     check_poolable,
     check_unique_runs,
+    find_run_dirs,
     load_store,
     read_diagnostics,
     save_store,
@@ -83,6 +84,11 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         where = " matching the grid's cells" if cells is not None else ""
         raise UserError(f"no run directories under {root / 'runs'}{where}; train runs first "
                         f"(zsrl train ... results_root={root})")
+    aside: list[Path] = []
+    find_run_dirs(root / "runs", aside)
+    if aside:
+        log(f"skipped {len(aside)} stale record(s) moved aside (<run_dir>.stale-N): history, "
+            f"not runs")
     check_unique_runs(runs)
     check_poolable({row.path: store.configs[row.run] for row in runs.itertuples()})
     found = {tuple(r) for r in runs[RUN_KEY].astype(object).itertuples(index=False)}
@@ -177,9 +183,13 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     log(f"drew {len(drawn)} figures")
 
     report = out / "report.md"
-    write_text(report, _report_md(out, grid_name, root, runs, used, missing, cell_table,
-                                  aggregates, matrices, drawn, regimes, methods, reps,
-                                  curve_reps, seed, include_failed))
+    text = _report_md(out, grid_name, root, runs, used, missing, cell_table, aggregates,
+                      matrices, drawn, regimes, methods, reps, curve_reps, seed, include_failed)
+    if aside:
+        text = text.replace("\n## Runs\n", f"\n## Runs\n\n{len(aside)} stale record(s) moved "
+                            f"aside (`<run_dir>.stale-N`, by `on_stale=rerun`) are history, not "
+                            f"runs: skipped.\n", 1)
+    write_text(report, text)
     files.append(report)
     tick = time.perf_counter()
     page = html_page.write_html(html_page.Page(

@@ -37,7 +37,7 @@ import yaml
 
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.records.runs import method_label, regime_name
+from zsrl_bench.records.runs import is_set_aside, method_label, regime_name
 
 POOL_KEY = ["method", "domain", "dataset", "regime"]  # what a table entry pools over seeds
 RUN_KEY = [*POOL_KEY, "seed"]  # one run of a grid
@@ -70,10 +70,18 @@ class Store:
     configs: dict[str, dict[str, Any]]
 
 
-def find_run_dirs(runs_root: str | os.PathLike) -> list[Path]:
-    """Every folder under ``runs_root`` (any depth) holding meta.json and config.yaml, sorted."""
+def find_run_dirs(runs_root: str | os.PathLike, set_aside: list[Path] | None = None
+                  ) -> list[Path]:
+    """Every folder under ``runs_root`` (any depth) holding meta.json and config.yaml, sorted.
+    Stale records moved aside (``<run_dir>.stale-N``) are history, not runs: they are left out
+    and, when ``set_aside`` is a list, appended to it."""
     found = []
     for dirpath, dirnames, filenames in os.walk(runs_root):
+        if is_set_aside(Path(dirpath)):
+            if set_aside is not None:
+                set_aside.append(Path(dirpath))
+            dirnames[:] = []
+            continue
         if "meta.json" in filenames and "config.yaml" in filenames:
             found.append(Path(dirpath))
             dirnames[:] = []  # checkpoints/, diagnostics/, reeval/: never another run
@@ -171,8 +179,13 @@ def read_returns(runs: pd.DataFrame) -> pd.DataFrame:
     for path in runs["path"]:
         file = Path(path) / "eval.csv"
         if file.is_file() and file.stat().st_size:
-            frames.append(pd.read_csv(file, usecols=list(EVAL_DTYPES), dtype=EVAL_DTYPES,
-                                      float_precision="round_trip"))
+            try:
+                frames.append(pd.read_csv(file, usecols=list(EVAL_DTYPES), dtype=EVAL_DTYPES,
+                                          float_precision="round_trip"))
+            except (ValueError, pd.errors.ParserError) as err:
+                detail = " ".join(str(err).split())[:120]
+                raise UserError(f"{file}: not rows of step,task,episode,return ({detail}); fix "
+                                f"or delete the bad rows, or move that run away") from None
         else:
             frames.append(_empty_eval())
     body = pd.concat(frames, ignore_index=True) if frames else _empty_eval()

@@ -57,6 +57,19 @@ def test_every_method_declares_the_contract():
             dataclasses.replace(cfg, **preset)  # every preset key is a field
 
 
+def test_every_numeric_option_of_every_method_declares_its_range():
+    """agent.z_dim=0, agent.gamma=2, agent.lr_f=-1 are refused by name: every numeric field of
+    every registered method (floors included) has a range, and its defaults lie inside it."""
+    from zsrl_bench.agents.ranges import check_ranges, numeric_fields, range_of
+
+    for name in registry.names():
+        cfg = registry.get(name).config_cls()
+        assert [f for f in numeric_fields(cfg) if range_of(cfg, f) is None] == [], name
+        check_ranges(cfg)
+        for preset in type(cfg).PRESETS.values():
+            check_ranges(dataclasses.replace(cfg, **preset))
+
+
 @pytest.mark.parametrize("name", METHODS)
 def test_update_metrics_are_finite_detached_scalars_that_change_the_model(name):
     agent = tiny_agent(name, seed=0)

@@ -139,3 +139,165 @@ def test_a_signal_stops_the_grid_at_once(tmp_path: Path, collected_root: Path, s
     status = subprocess.run([sys.executable, "-m", "zsrl_bench.cli", "status", f"grid={grid}",
                              f"results_root={results}"], capture_output=True, text=True)
     assert "interrupted" in status.stdout and "1 pending" in status.stdout
+
+
+# ---- options refused at the door, in runs and dry runs alike --------------------------------
+
+@pytest.mark.parametrize(("args", "expect"), [
+    (["train", "+stpes=5"], "unknown option 'stpes' (added with +)"),
+    (["train", "stpes=5"], "unknown option 'stpes'"),
+    (["train", "hydra.run.dir=/tmp/x"], "hydra.run.dir: Hydra's own options do nothing here"),
+    (["train", "+agent.foo=1"], "unknown agent option 'foo'"),
+    (["train", "agent.foo=1"], "unknown agent option 'foo'"),
+    (["train", "seed=-1"], "seed=-1: must be an integer >= 0"),
+    (["train", "agent.z_dim=0"], "agent.z_dim=0: must be an integer >= 1"),
+    (["train", "agent.z_dim=-1"], "agent.z_dim=-1: must be an integer >= 1"),
+    (["train", "agent.lr_f=-1"], "agent.lr_f=-1.0: must be a finite number > 0"),
+    (["train", "agent.gamma=2"], "agent.gamma=2.0: must be a finite number in (0, 1)"),
+    (["train", "algorithm=hilp", "agent.expectile=1.5"], "agent.expectile=1.5"),
+    (["train", "algorithm=breeze", "agent.k_eval=0"], "agent.k_eval=0"),
+    (["train", "device=gpu"], "device=gpu: use cpu, cuda or cuda:N"),
+    (["train", "device=mps"], "device=mps: use cpu, cuda or cuda:N"),
+    (["train", "device=cuda:-1"], "device=cuda:-1: use cpu, cuda or cuda:N"),
+    (["train", "domain=walkr"], "unknown domain 'walkr'"),
+    (["train", "source=locl"], "unknown source 'locl'"),
+    (["train", "-m", "seed=0,1", "agent.z_dim=0", "dry_run=true"], "agent.z_dim=0"),
+    (["train", "-m", "+stpes=5,6", "dry_run=true"], "unknown option 'stpes'"),
+    (["train", "run_dir=/tmp/é"], "must be quoted: run_dir='/tmp/é'"),
+    (["eval", "run_dir=/nowhere", "device=gpu"], "device=gpu"),
+])
+def test_bad_options_are_refused_in_one_line(capsys, tmp_path: Path, args: list[str],
+                                             expect: str) -> None:
+    refused(capsys, [*args, f"results_root={tmp_path}"] if args[0] == "train" else args,
+            [tmp_path], expect)
+    assert not (tmp_path / "runs").exists()
+
+
+GRID = "name: g\nmethods: [fb]\ndomains: [walker]\ndatasets: [rnd]\nseeds: [0]\n"
+
+
+@pytest.mark.parametrize(("text", "expect"), [
+    (GRID.replace("[walker]", "[walkr]"), "unknown domain 'walkr'"),
+    (GRID + "source: locl\n", "unknown source 'locl'"),
+    (GRID + "train: {agent: {gama: 0.9}}\n", "unknown option 'gama'"),
+    (GRID + "train: {agent: {gamma: 2}}\n", "agent.gamma=2.0: must be"),
+    (GRID + "method_train: {unifrom: {steps: 5}}\n", "method_train names 'unifrom'"),
+    (GRID + "train: {seed: 3}\n", "are the grid's own fields"),
+    ("- fb\n- vcfb\n", "a grid file is a mapping"),
+    (GRID + "seeds: [1]\n", "duplicate"),
+])
+def test_bad_grid_files_are_refused_in_dry_runs(capsys, tmp_path: Path, text: str,
+                                                expect: str) -> None:
+    grid = tmp_path / "g.yaml"
+    grid.write_text(text)
+    refused(capsys, ["grid", f"grid={grid}", "dry_run=true"], [grid], expect)
+
+
+def test_dataset_summary_refuses_a_zero_grid(capsys) -> None:
+    refused(capsys, ["dataset-summary", "grid=0"], [], "grid=0: must be an integer >= 1")
+
+
+def test_paths_that_cannot_be_used_exit_2(capsys, tmp_path: Path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    refused(capsys, ["collect", "domain=walker", "episodes=1", f"data_root={blocker / 'x'}"],
+            [blocker], "a part of the path is a file, not a folder")
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    refused(capsys, ["collect", "domain=walker", "episodes=1", f"data_root={loop}"], [blocker],
+            "symbolic links")
+
+
+def test_completion_calls_the_installed_program(capsys) -> None:
+    assert main(["--shell-completion", "install=bash"]) == 0
+    script = capsys.readouterr().out
+    assert " zsrl --shell-completion" not in script  # not a bare name on the PATH
+    assert "--shell-completion query=bash" in script
+
+
+# ---- corrupt records and checkpoints ------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(grid file, results root) of one finished tiny run (the uniform floor: no networks)."""
+    from zsrl_bench.data.collect import collect
+    from zsrl_bench.launch.grid import cells, load_grid
+    from zsrl_bench.training.trainer import Trainer
+
+    root = tmp_path_factory.mktemp("trained")
+    collect("walker", "random", 1, root / "data", seed=0)
+    grid = root / "g.yaml"
+    grid.write_text(f"name: g\nmethods: [uniform]\ndomains: [walker]\ndatasets: [random]\n"
+                    f"seeds: [0]\nsource: local\ntrain: {{steps: 2, eval_every: 2, eval_episodes: "
+                    f"1, tasks: [stand], reward_set_size: 100, progress: false, data_root: "
+                    f"{root / 'data'}}}\n")
+    (cell,) = cells(load_grid(str(grid)), results_root=str(root / "results"))
+    Trainer(cell.config).run()
+    return grid, root / "results"
+
+
+@pytest.fixture
+def copy_of(trained: tuple[Path, Path], tmp_path: Path) -> tuple[Path, Path, Path]:
+    """(grid file, results root, run folder) of a private copy of the trained run."""
+    grid, results = trained
+    shutil.copytree(results, tmp_path / "results")
+    run = next((tmp_path / "results" / "runs").rglob("seed_0"))
+    return grid, tmp_path / "results", run
+
+
+@pytest.mark.parametrize("how", ["truncated", "empty"])
+def test_a_corrupt_checkpoint_names_the_file_and_what_works(capsys, copy_of, how: str) -> None:
+    _, _, run = copy_of
+    checkpoint = run / "checkpoints" / "latest.pt"
+    data = checkpoint.read_bytes()
+    checkpoint.write_bytes(data[: len(data) // 2] if how == "truncated" else b"")
+    err = refused(capsys, ["eval", f"run_dir={run}"], [run], "not a readable checkpoint")
+    assert str(checkpoint) in err and "delete it and rerun" in err
+
+
+@pytest.mark.parametrize("command", ["status", "report"])
+def test_a_corrupt_config_names_the_file(capsys, copy_of, command: str) -> None:
+    grid, results, run = copy_of
+    (run / "config.yaml").write_text("train: [unclosed\n")
+    err = refused(capsys, [command, f"grid={grid}", f"results_root={results}"], [run],
+                  "not a readable run config")
+    assert str(run / "config.yaml") in err
+
+
+def test_a_garbage_row_in_eval_csv_names_the_file(capsys, copy_of) -> None:
+    grid, results, run = copy_of
+    with (run / "eval.csv").open("a") as handle:
+        handle.write("ten,stand,zero,lots\n")
+    refused(capsys, ["report", f"grid={grid}", f"results_root={results}", "reps=10"], [run],
+            "eval.csv: not rows of step,task,episode,return")
+
+
+def test_an_allocation_failure_is_recorded_in_one_line(capsys, tmp_path: Path,
+                                                       collected_root: Path) -> None:
+    run = tmp_path / "run"
+    refused(capsys, ["train", "algorithm=fb", "preset=tiny", "agent.z_dim=1000000000",
+                     "domain=walker", "dataset=random", "source=local", f"run_dir={run}",
+                     f"data_root={collected_root}", "steps=2", "reward_set_size=100"], [],
+            "can't allocate memory", code=1)
+    assert json.loads((run / "meta.json").read_text())["status"] == "failed"
+
+
+def test_moved_aside_records_are_history_not_runs(capsys, copy_of) -> None:
+    grid, results, run = copy_of
+    shutil.copytree(run, run.with_name("seed_0.stale-1"))
+    capsys.readouterr()
+    assert main(["report", f"grid={grid}", f"results_root={results}", "reps=10"]) == 0
+    assert "skipped 1 stale record(s) moved aside" in capsys.readouterr().err
+    report = (results / "reports" / "g" / "report.md").read_text()
+    assert "1 stale record(s) moved aside" in report
+    assert main(["status", f"grid={grid}", f"results_root={results}"]) == 0
+    assert "1 stale record(s) moved aside" in capsys.readouterr().out
+
+
+def test_trainer_name_lists_match_the_domains_and_loaders() -> None:
+    from zsrl_bench.data.sources import HDF5_SOURCES
+    from zsrl_bench.envs import DOMAINS
+    from zsrl_bench.training.config import DOMAIN_NAMES, SOURCE_NAMES
+
+    assert set(DOMAIN_NAMES) == set(DOMAINS)
+    assert set(SOURCE_NAMES) == {"exorl", "local", *HDF5_SOURCES}

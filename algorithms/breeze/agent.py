@@ -193,12 +193,10 @@ class BreezeConfig(MethodConfig):
     }
 
     def __post_init__(self) -> None:
+        # numeric ranges (k_train, k_eval, diffusion_steps >= 1, rho_a in [0, 1], ...) are
+        # checked by name with every method's (zsrl_bench/agents/ranges.py)
         if self.policy not in POLICIES:
             raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}")
-        if self.k_train < 1 or self.k_eval < 1 or self.diffusion_steps < 1:
-            raise ValueError("k_train, k_eval and diffusion_steps must be >= 1")
-        if not 0.0 <= self.rho_a <= 1.0:
-            raise ValueError(f"rho_a must be in [0, 1], got {self.rho_a}")
 
     @classmethod
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:

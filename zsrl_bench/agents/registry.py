@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.agents.ranges import check_ranges
 from zsrl_bench.core.config import build
 from zsrl_bench.core.errors import UserError
 
@@ -108,5 +109,7 @@ def method_config(name: str, domain: str, dataset: str, regime: str, preset: str
                   overrides: Mapping[str, Any] | None = None) -> MethodConfig:
     """A method's config for one run: field defaults < per-run defaults < preset < overrides."""
     layers = method_layers(name, domain, dataset, regime, preset)
-    return build(get(name).config_cls, *layers, dict(overrides or {}),
-                 context=f"agent override for {name}")
+    config = build(get(name).config_cls, *layers, dict(overrides or {}),
+                   context=f"agent override for {name}")
+    check_ranges(config)  # e.g. agent.z_dim=0 or agent.gamma=2: one line, before any network
+    return config

@@ -7,6 +7,7 @@ Every command's options compose with Hydra (:mod:`zsrl_bench.core.compose`, sche
 
 from __future__ import annotations
 
+import errno
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -156,6 +157,18 @@ def _say(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+# OSErrors that a path the user gave causes, and what to do (others, e.g. a full disk: exit 1)
+PATH_ERRORS = {
+    errno.EROFS: "the file system is read-only; choose a writable folder",
+    errno.EACCES: "no permission; choose a folder you can write to or fix its permissions",
+    errno.EPERM: "no permission; choose a folder you can write to or fix its permissions",
+    errno.ENOTDIR: "a part of the path is a file, not a folder; fix the path",
+    errno.EISDIR: "it is a folder where a file is expected; fix the path",
+    errno.ELOOP: "the path runs in a loop of symbolic links; fix the links or the path",
+    errno.ENAMETOOLONG: "the path is too long; choose a shorter one",
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if not args or args[0] in ("-h", "--help", "help"):
@@ -205,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
         return err.exit_code if isinstance(err, signals.Interrupted) else 130
     except OSError as err:  # e.g. a full disk while collecting: say which file, not a traceback
         where = f" ({err.filename})" if err.filename else ""
+        if err.errno in PATH_ERRORS:  # the path given is unusable: bad input
+            print(f"zsrl {name}: error: {err.strerror or err}{where}: {PATH_ERRORS[err.errno]}",
+                  file=sys.stderr)
+            return 2
         print(f"zsrl {name}: error: {err.strerror or err}{where}; free space or fix the path and "
               f"rerun the same command", file=sys.stderr)
         return 1

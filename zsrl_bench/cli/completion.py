@@ -9,12 +9,14 @@ completion logic (config keys, the ``algorithm`` group's options, file paths).
 from __future__ import annotations
 
 import os
+import shlex
 import sys
+from pathlib import Path
 
 BASH_SCRIPT = """_zsrl_complete() {
     local choices
-    choices=$(COMP_LINE="$COMP_LINE" COMP_POINT="$COMP_POINT" zsrl --shell-completion query=bash \
-2>/dev/null)
+    choices=$(COMP_LINE="$COMP_LINE" COMP_POINT="$COMP_POINT" {zsrl} --shell-completion \
+query=bash 2>/dev/null)
     COMPREPLY=($(compgen -o nospace -W "$choices" -- "${COMP_WORDS[COMP_CWORD]}"))
 }
 COMP_WORDBREAKS=${COMP_WORDBREAKS//=}
@@ -42,11 +44,22 @@ def completions(line: str, commands: list[str]) -> list[str]:
     return complete(schema, rest)
 
 
+def _executable() -> list[str]:
+    """The ``zsrl`` that installs the completion, by absolute path, so that the script works
+    when it runs as ``.venv/bin/zsrl`` with no ``zsrl`` on the PATH; ``python -m
+    zsrl_bench.cli`` names this interpreter and module."""
+    program = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    if program is not None and program.name == "zsrl" and program.exists():
+        return [str(program.resolve())]
+    return [sys.executable, "-m", "zsrl_bench.cli"]
+
+
 def shell_completion(args: list[str], commands: list[str]) -> int:
     """``zsrl --shell-completion install=bash | uninstall=bash | query=bash``."""
     arg = args[0] if args else ""
     if arg == "install=bash":
-        print(BASH_SCRIPT, end="")
+        command = " ".join(shlex.quote(word) for word in _executable())
+        print(BASH_SCRIPT.replace("{zsrl}", command), end="")
     elif arg == "uninstall=bash":
         print("complete -r zsrl")
     elif arg == "query=bash":

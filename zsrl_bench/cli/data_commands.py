@@ -114,6 +114,7 @@ def run_dataset_summary(cfg: DatasetSummaryConfig) -> None:
     from zsrl_bench.data.summary import format_summary, plot_summary, summarize
     from zsrl_bench.envs import get_domain
 
+    check_counts(cfg, ("grid", "max_episodes"))
     spec = get_domain(cfg.domain).spec
     root = data_root(cfg.data_root)
     names = list(dict.fromkeys([cfg.dataset, *cfg.compare]))

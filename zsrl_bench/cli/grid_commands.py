@@ -18,6 +18,7 @@ from zsrl_bench.launch.runner import (
     launch_local,
     launch_slurm,
 )
+from zsrl_bench.records.runs import set_aside_records
 
 
 def _say(message: str) -> None:
@@ -128,9 +129,30 @@ def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
         launch_slurm(spec, runnable, results_root(results_root_arg), _say)
 
 
+def check_cell_options(cells: list[Cell], missing: list[str] = ()) -> None:
+    """Each cell's method options as its run will build them (unknown ``agent:`` keys, values
+    out of range), before a dry run prints or a launch starts anything: one line naming the
+    cell and the option."""
+    from zsrl_bench.agents import registry  # the plug-ins import torch
+
+    seen = set()
+    for cell in cells:
+        c = cell.config
+        key = (c.algorithm, c.domain, c.dataset, cell.regime, c.preset, repr(c.agent))
+        if c.algorithm in missing or key in seen:
+            continue
+        seen.add(key)
+        try:
+            registry.method_config(c.algorithm, c.domain, c.dataset, cell.regime, c.preset,
+                                   c.agent)
+        except UserError as err:
+            raise UserError(f"{cell.label()}: {err}") from None
+
+
 def run_grid(cfg: GridConfig) -> None:
     check_launch_options(cfg)
     spec, all_cells, missing = _grid_cells(cfg)
+    check_cell_options(all_cells, missing)
     if cfg.dry_run:
         for cell in all_cells:
             print(cell.command())
@@ -188,6 +210,10 @@ def run_status(cfg: StatusConfig) -> None:
         print(f"{cell.method_label:<{width}s} {cell.domain:<10s} {cell.dataset:<8s} "
               f"{cell.regime:<6s} {cell.seed:>4d} {state:<12s} {progress:>18s}  {error}")
     print("total: " + ", ".join(f"{n} {state}" for state, n in sorted(counts.items())))
+    aside = sum(len(set_aside_records(c.run_dir)) for c in all_cells)
+    if aside:
+        print(f"{aside} stale record(s) moved aside (<run_dir>.stale-N) are history, not runs: "
+              f"not counted")
 
 
 @dataclass

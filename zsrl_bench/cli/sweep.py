@@ -17,7 +17,12 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from zsrl_bench.cli.grid_commands import check_launch_options, launch_cells, memory_note
+from zsrl_bench.cli.grid_commands import (
+    check_cell_options,
+    check_launch_options,
+    launch_cells,
+    memory_note,
+)
 from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS, TrainCommand, train_config
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.compose import Sweep, compose, expand_sweep
@@ -237,6 +242,7 @@ def run_sweep(args: list[str], say: Any) -> None:
     options = commands[0]
     check_launch_options(options)
     all_cells = sweep_cells(sweep, commands)
+    check_cell_options(all_cells)
     name = Path(options.save_grid).stem if options.save_grid else "sweep"
     spec = GridSpec(name=name, slurm=options.slurm)
     if options.save_grid:

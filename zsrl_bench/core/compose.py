@@ -141,6 +141,11 @@ def parse_overrides(args: Sequence[str], parser: OverridesParser | None = None) 
             out.extend(parser.parse_overrides([arg]))
         except HydraException as err:
             detail = str(err).splitlines()[0]
+            key, _, value = arg.partition("=")
+            if re.search(r"\s", value) or not value.isascii():  # e.g. a path with a space
+                raise ConfigError(f"cannot parse {arg!r}: a value with spaces or non-ASCII "
+                                  f"letters must be quoted: {key}='{value}' (in a shell: "
+                                  f"\"{key}='{value}'\")") from None
             raise ConfigError(f"cannot parse {arg!r}: {detail} (the override grammar: {GRAMMAR})"
                               ) from None
     return out
@@ -227,6 +232,7 @@ def compose(schema: Schema, args: Sequence[str], full_layer: bool = False) -> Co
         if override.is_sweep_override():
             raise ConfigError(f"{override.input_line!r} is a sweep: add -m to run one job per "
                               f"value (zsrl {schema.name} -m ...)")
+        _check_key(schema, override)
     held = [o for o in parsed if _root(o) in schema.layer_keys]
     with _hydra():
         _store(schema, None, parsed)
@@ -235,6 +241,8 @@ def compose(schema: Schema, args: Sequence[str], full_layer: bool = False) -> Co
         if schema.layer is None or not (held or full_layer):
             return Composed(_typed(schema, cfg, None), None)
         layer = schema.layer(_typed(schema, cfg, None))
+        for override in held:  # +agent.foo= would add a key the method does not have
+            _check_layer_key(override, layer)
         _store(schema, layer, parsed)
         typed = _typed(schema, _compose(schema, list(args), layer), layer)
     for key in schema.layer_keys:
@@ -242,6 +250,29 @@ def compose(schema: Schema, args: Sequence[str], full_layer: bool = False) -> Co
         value = getattr(typed, key)
         setattr(typed, key, {k: v for k, v in to_dict_any(value).items() if base.get(k) != v})
     return Composed(typed, layer)
+
+
+def _check_key(schema: Schema, override: Override) -> None:
+    """An override names a field of the command (added with + or not): Hydra's own keys and
+    unknown ones are refused by name instead of being dropped."""
+    key = override.key_or_group
+    root = _root(override)
+    if root == "hydra":
+        raise ConfigError(f"{key}: Hydra's own options do nothing here (zsrl composes its "
+                          f"config without Hydra's output folders); for where runs go use "
+                          f"run_dir= or results_root=")
+    names = [f.name for f in fields(schema.config_cls)]
+    if root not in names and root not in schema.groups:
+        raise ConfigError(f"unknown option {key!r}{' (added with +)' if override.is_add() else ''}"
+                          f"; known: {', '.join(names)}")
+
+
+def _check_layer_key(override: Override, layer: dict[str, Any]) -> None:
+    root, _, sub = override.key_or_group.partition(".")
+    known = layer.get(root)
+    if sub and isinstance(known, dict) and sub.split(".")[0] not in known:
+        raise ConfigError(f"unknown {root} option {sub!r}; known {root} options: "
+                          f"{', '.join(known) or 'none'}")
 
 
 def to_dict_any(value: Any) -> dict[str, Any]:

@@ -72,6 +72,8 @@ def build(cls: type[T], *layers: Mapping[str, Any] | DictConfig, overrides: Sequ
         key = getattr(err, "full_key", None)
         first = str(err).splitlines()[0]
         message = f"{key}: {first}" if key and key not in first else first
+    except ValueError as err:  # a config's own check (__post_init__), e.g. an unknown policy
+        message = (str(err).splitlines() or [type(err).__name__])[0]
     raise ConfigError(f"{context}: {message}" if context else message) from None
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
@@ -189,6 +189,9 @@ def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
         contents = OmegaConf.load(path)
     except Exception as err:  # a YAML syntax error (e.g. a duplicate key): name file and line
         raise ConfigError(f"{path}: {' '.join(str(err).split())}") from None
+    if not isinstance(contents, DictConfig):
+        raise ConfigError(f"{path}: a grid file is a mapping (name:, methods:, domains:, "
+                          f"datasets:, seeds:, ...), not a {type(contents).__name__}")
     spec = build(GridSpec, contents, {"slurm": dict(slurm or {})}, context=str(path))
     spec.name = spec.name or path.stem
     for key in ("methods", "domains", "datasets", "seeds"):

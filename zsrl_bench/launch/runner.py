@@ -23,7 +23,7 @@ from zsrl_bench.core import signals
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch.grid import Cell, GridSpec
 from zsrl_bench.records.lock import RunLocked, is_locked
-from zsrl_bench.records.runs import RunRecord
+from zsrl_bench.records.runs import RunRecord, set_aside_records
 from zsrl_bench.training.config import TrainConfig
 
 EXIT_LOCKED = 3  # `zsrl train` exit code when another process holds the run's lock
@@ -183,8 +183,8 @@ def failure_advice(codes: dict[int, int]) -> str:
     """What to do about failed cells, by exit code: 2 is bad input, 1 failed while training."""
     parts = []
     if codes.get(2):
-        parts.append(f"{codes[2]} failed on their input (a grid option or the data): change the "
-                     f"grid file or the data, then rerun")
+        parts.append(f"{codes[2]} failed on their input (a grid option, the data or a run's "
+                     f"own files: each error says which and what to do), then rerun")
     other = sum(n for code, n in codes.items() if code != 2)
     if other:
         parts.append(f"{other} failed while training: a rerun resumes them from their last "
@@ -307,9 +307,12 @@ def launch_local(cells: Sequence[Cell], workers: int,
             todo.append(cell)
         else:
             counts["skipped_stale"] += 1
+    aside = sum(len(set_aside_records(c.run_dir)) for c in cells)
+    history = (f"; {aside} stale record(s) moved aside (<run_dir>.stale-N) are history, not "
+               f"runs" if aside else "")
     say(f"{len(todo)} cell(s) to run with {workers} worker(s); {counts['skipped_finished']} "
-        f"finished, {counts['skipped_running']} running elsewhere (each cell's output: "
-        f"<run_dir>/train.log)")
+        f"finished, {counts['skipped_running']} running elsewhere{history} (each cell's "
+        f"output: <run_dir>/train.log)")
     threads = threads_per_worker(workers)
     gpus = visible_gpus(todo)
     slots: queue.SimpleQueue[int] = queue.SimpleQueue()  # worker slot i runs on GPU i (mod count)

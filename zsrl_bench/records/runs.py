@@ -18,6 +18,7 @@ import hashlib
 import importlib.metadata
 import json
 import platform
+import re
 import subprocess
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -228,3 +229,19 @@ def check_run_folder(path: Path) -> None:
     raise UserError(f"run_dir={path}: holds files that are not a zsrl-bench run record "
                     f"({', '.join(sorted(entries)[:3])}{', ...' if len(entries) > 3 else ''}); "
                     f"choose an empty or new folder")
+
+
+_SET_ASIDE = re.compile(r".+\.stale-\d+")  # <run_dir>.stale-N: a record moved aside
+
+
+def is_set_aside(path: Path) -> bool:
+    """A stale run record moved aside by ``on_stale=rerun`` (history, not a run)."""
+    return bool(_SET_ASIDE.fullmatch(Path(path).name))
+
+
+def set_aside_records(run_dir: Path) -> list[Path]:
+    """The records of ``run_dir`` moved aside (``<run_dir>.stale-N``), sorted."""
+    parent = Path(run_dir).parent
+    if not parent.is_dir():
+        return []
+    return sorted(p for p in parent.glob(f"{Path(run_dir).name}.stale-*") if is_set_aside(p))

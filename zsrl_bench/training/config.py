@@ -99,10 +99,31 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
           "checkpoint_every", "subsample", "max_episodes", "eval_workers")
 
 
+# the names the trainer knows, kept here (no simulator import) so that dry runs check them;
+# tests/test_hostile_inputs.py keeps them equal to zsrl_bench.envs.DOMAINS and the loaders
+DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen")
+SOURCE_NAMES = ("exorl", "local", "minari", "d4rl")
+_DEVICE = re.compile(r"cpu|cuda(:\d+)?")
+
+
+def check_device(device: str | None, key: str = "device") -> None:
+    """``cpu``, ``cuda`` or ``cuda:N``; whether CUDA is there is checked where it is used."""
+    if device is not None and not _DEVICE.fullmatch(str(device)):
+        raise ConfigError(f"{key}={device}: use cpu, cuda or cuda:N (N >= 0: a GPU index)")
+
+
 def check_train_config(cfg: TrainConfig) -> None:
-    """One line naming the option, its value and the allowed range for an out-of-range count,
-    a replication switch on a domain it does not apply to, or a variant that is no folder name."""
+    """One line naming the option, its value and the allowed range for an out-of-range count or
+    seed, an unknown domain, source or device, a replication switch on a domain it does not apply
+    to, or a variant that is no folder name."""
     check_counts(cfg, COUNTS)
+    if cfg.seed < 0:
+        raise ConfigError(f"seed={cfg.seed}: must be an integer >= 0")
+    for key, value, known in (("domain", cfg.domain, DOMAIN_NAMES),
+                              ("source", cfg.source, SOURCE_NAMES)):
+        if value not in known:
+            raise ConfigError(f"unknown {key} {value!r}; known: {', '.join(known)}")
+    check_device(cfg.device)
     if cfg.reward_set_seed is not None and cfg.reward_set_seed < 0:
         raise ConfigError(f"reward_set_seed={cfg.reward_set_seed}: must be null (the run's seed) "
                           f"or an integer >= 0")

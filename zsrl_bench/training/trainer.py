@@ -45,6 +45,7 @@ from zsrl_bench.training.config import (
     LOCATION_FIELDS,
     EvalConfig,
     TrainConfig,
+    check_device,
     check_train_config,
     default_run_dir,
     regime,
@@ -102,7 +103,15 @@ def config_difference(path: Path, expected_yaml: str) -> list[str]:
     as they behaved then; ["layout"] when only the text differs otherwise)."""
     if not path.is_file() or path.read_text() == expected_yaml:
         return []
-    old = OmegaConf.to_container(OmegaConf.load(path))
+    try:
+        old = OmegaConf.to_container(OmegaConf.load(path))
+        if not isinstance(old, dict) or not all(isinstance(v, dict) or v is None
+                                                for v in old.values()):
+            raise ValueError("not a mapping of sections")
+    except Exception as err:  # noqa: BLE001 - any unreadable file: say which
+        detail = (" ".join(str(err).split()) or type(err).__name__)[:120]
+        raise UserError(f"{path}: not a readable run config ({detail}); restore it, or move the "
+                        f"run folder away to train it again") from None
     new = OmegaConf.to_container(OmegaConf.create(expected_yaml))
     # a field added since the old file was written reads as it behaved then, else its default
     defaults = to_dict(TrainConfig())
@@ -134,6 +143,10 @@ class Trainer:
         self.device = torch.device(cfg.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise UserError(f"device={cfg.device} but CUDA is not available; use device=cpu")
+        if self.device.type == "cuda" and (self.device.index or 0) >= torch.cuda.device_count():
+            raise UserError(f"device={cfg.device}: this machine has "
+                            f"{torch.cuda.device_count()} GPU(s) (cuda:0 to cuda:"
+                            f"{torch.cuda.device_count() - 1})")
         self.spec = registry.get(cfg.algorithm)
         self._eval_envs: EnvBatch | None = None
         self.domain = get_domain(cfg.domain)
@@ -199,12 +212,19 @@ class Trainer:
         # on the CPU: load_state_dict copies weights and optimizer state to their parameters'
         # devices, while non-fused Adam's step counters stay on the CPU (on the device they
         # would cost a host sync per parameter in every update)
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        self.agent.load_state_dict(state["agent"])
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=False)
+            self.agent.load_state_dict(state["agent"])
+            step = int(state["step"])
+        except Exception as err:  # truncated, empty, or another method's file
+            detail = (str(err).splitlines() or [type(err).__name__])[0][:120]
+            raise UserError(f"{path}: not a readable checkpoint of this run ({detail}); a run "
+                            f"keeps only this one, so delete it and rerun the same command to "
+                            f"train the run again from step 0") from None
         if not restore_generator(self.generator, state["generator"]):
             print(f"note: {path} was written on another device type than {self.device}; "
                   f"weights loaded, random generators start from the seed")
-        return int(state["step"])
+        return step
 
     def make_eval_envs(self, tasks: list[str], episodes: int, workers: int | None) -> EnvBatch:
         """The run's evaluation environments, with its replication switches."""
@@ -244,8 +264,14 @@ class Trainer:
         if record.read_meta().get("status") == "finished" and record.final_path.is_file():
             print(f"{record.path}: already finished", file=sys.stderr)
             return record.read_meta()
-        self.setup()
-        start = self._load_checkpoint()
+        self._step = 0
+        try:
+            self.setup()
+            start = self._load_checkpoint()
+        except UserError:  # bad input (data, options, a corrupt checkpoint): its own one line
+            raise
+        except Exception as err:  # e.g. agent.z_dim too large to allocate
+            raise self._failed(err) from err
         record.truncate_after(start)
         record.write_config(self.yaml)
         record.update_meta(status="running", step=start, algorithm=cfg.algorithm,
@@ -270,14 +296,19 @@ class Trainer:
             record.update_meta(status="interrupted", ended=now())
             raise
         except Exception as err:
-            # one line: some errors (torch's C++ ones, e.g. a full disk) carry a whole stack
-            error = f"{type(err).__name__}: {(str(err).splitlines() or [''])[0]}"
-            record.update_meta(status="failed", step=self._step, error=error, ended=now())
-            (record.path / "error.txt").write_text(traceback.format_exc())
-            raise RunFailed(f"run failed at step {self._step}: {error} (record: {record.path})"
-                            ) from err
+            raise self._failed(err) from err
         write_json(record.final_path, summarize(record, self.domain.spec.score_scale))
         return record.update_meta(status="finished", step=step, ended=now())
+
+    def _failed(self, err: Exception) -> RunFailed:
+        """Record a failure (status failed, the error in one line, the traceback in
+        error.txt) and the one-line error to raise."""
+        record = self.record
+        # one line: some errors (torch's C++ ones, e.g. a full disk) carry a whole stack
+        error = f"{type(err).__name__}: {(str(err).splitlines() or [''])[0]}"
+        record.update_meta(status="failed", step=self._step, error=error, ended=now())
+        (record.path / "error.txt").write_text(traceback.format_exc())
+        return RunFailed(f"run failed at step {self._step}: {error} (record: {record.path})")
 
     def _train_loop(self, start: int) -> int:
         cfg = self.cfg
@@ -384,6 +415,7 @@ def run_train(cfg: TrainConfig) -> None:
 def run_eval(cfg: EvalConfig) -> None:
     """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
     check_counts(cfg, ("eval_episodes", "eval_workers"))
+    check_device(cfg.device)
     record = RunRecord(cfg.run_dir)
     if not cfg.run_dir or not record.checkpoint_path.is_file():
         raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
