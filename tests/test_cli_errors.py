@@ -280,10 +280,10 @@ def test_ctrl_c_stops_training_cleanly_and_the_run_resumes(tmp_path, collected_r
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
     lines = [line for line in err.strip().splitlines() if not line.startswith("preset=")]
-    assert lines == ["zsrl train: interrupted; rerun the same command to resume (a run "
-                     "continues from its last checkpoint)"]
+    assert lines == ["zsrl train: interrupted (SIGINT); rerun the same command to resume (a "
+                     "run continues from its last checkpoint)"]
     meta = json.loads((run / "meta.json").read_text())
-    assert meta["status"] == "running" and meta["step"] >= 50  # resumable, not failed
+    assert meta["status"] == "interrupted" and meta["step"] >= 50  # resumable, not failed
 
 
 def test_collect_refuses_a_folder_holding_another_domains_episode(capsys, tmp_path, collected):

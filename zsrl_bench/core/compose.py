@@ -271,7 +271,7 @@ def _check_layer_key(override: Override, layer: dict[str, Any]) -> None:
     root, _, sub = override.key_or_group.partition(".")
     known = layer.get(root)
     if sub and isinstance(known, dict) and sub.split(".")[0] not in known:
-        raise ConfigError(f"unknown {root} option {sub!r}; known {root} options: "
+        raise ConfigError(f"unknown option {override.key_or_group!r}; known {root} options: "
                           f"{', '.join(known) or 'none'}")
 
 
