@@ -70,7 +70,7 @@ def test_a_dry_run_writes_no_grid_file(capsys, tmp_path: Path) -> None:
 def test_run_dir_refuses_a_dataset_folder(capsys, collected: dict[str, Path],
                                           tmp_path: Path) -> None:
     dataset = tmp_path / "walker"
-    shutil.copytree(collected["walker"], dataset)
+    shutil.copytree(collected["walker"] / "buffer", dataset / "buffer")
     (dataset / "meta.json").write_text('{"policy": "random", "episodes": 2}\n')
     refused(capsys, ["train", "algorithm=uniform", "domain=walker", "dataset=random",
                      "source=local", f"data_root={collected['walker'].parents[2]}", "steps=2",
