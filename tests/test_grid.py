@@ -297,14 +297,15 @@ def test_an_edited_grid_makes_its_records_stale(tmp_path: Path, data_root: Path,
 
 def test_a_cell_that_fails_at_start_up_is_recorded_failed(tmp_path: Path, data_root: Path,
                                                           capsys: pytest.CaptureFixture) -> None:
-    grid = write_truth_grid(tmp_path / "truth.yaml", domain="walkr")
+    # a task the domain does not have: known only once the run builds its domain
+    grid = write_truth_grid(tmp_path / "truth.yaml", domain="jaco")
     roots = [f"results_root={tmp_path / 'results'}", f"data_root={data_root}"]
     assert cli.main(["grid", f"grid={grid}", "workers=1", *roots]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert "1 cell(s) failed (1 failed on their input" in err and "change the grid file" in err
+    assert "1 cell(s) failed (1 failed on their input" in err and "each error says" in err
     assert cli.main(["status", f"grid={grid}", roots[0]]) == 0
     row = capsys.readouterr().out.splitlines()[1]
-    assert "failed" in row and "unknown domain 'walkr'" in row
+    assert "failed" in row and "unknown task 'stand' for domain jaco" in row
     meta = json.loads(next((tmp_path / "results" / "runs").rglob("meta.json")).read_text())
     assert meta["status"] == "failed" and meta["exit_code"] == 2
 

@@ -77,7 +77,7 @@ def test_grammar_add_remove_force_lists_interpolation(capsys) -> None:
 @pytest.mark.parametrize(("args", "expected"), [
     (["sed=1"], "unknown option 'sed'; known: "),
     (["agent.foo=1"], "unknown option 'agent.foo'; known agent options: batch_size, z_dim"),
-    (["+agent.foo=1"], "unknown option 'foo'"),
+    (["+agent.foo=1"], "unknown option 'agent.foo'"),
     (["algorithm=zzz"],
      "unknown algorithm 'zzz'; known: breeze, fb, hilp, mcfb, sf_lap, uniform, vcfb"),
     (["seed=abc"], "seed: Value 'abc' of type 'str' could not be converted to Integer"),
