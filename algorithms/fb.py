@@ -129,8 +129,8 @@ class FBAgent(Agent):
 
     def __init__(self, cfg: FBConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
-        self._init_common(cfg, action_dim, device, seed,
-                          lambda: FBModel(cfg, obs_dim, action_dim))
+        super().__init__(cfg, obs_dim, action_dim, device, seed)
+        self.build_model(lambda: FBModel(cfg, obs_dim, action_dim))
         self.target_forward = copy.deepcopy(self.model.forward_net).requires_grad_(False)
         self.target_backward = copy.deepcopy(self.model.backward_net).requires_grad_(False)
         self.fb_optimizer = torch.optim.Adam(

@@ -8,7 +8,7 @@ TD3 actor as in SF-LAP (shared base: ``algorithms/successor_features.py``). z fo
 lstsq(phi~(s'), r), sqrt(d)-normalised.
 
 Goals need the episode structure: the trainer passes its ``OfflineDataset`` through
-:meth:`HILPAgent.attach_dataset` before training. The per-domain settings (gamma_h, q_loss) come
+:meth:`HILPAgent.prepare` before training. The per-domain settings (gamma_h, q_loss) come
 from :meth:`HILPConfig.for_run`. Formulas and deviations: ``docs/methods/hilp.md``.
 """
 
@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
-from zsrl_bench.agents.protocol import build_seeded
+from zsrl_bench.agents.protocol import TransitionData, build_seeded
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.layers import mlp, orthogonal_init_, polyak_update_
@@ -153,9 +153,9 @@ class HILPAgent(SFAgentBase):
         self._rows: torch.Tensor | None = None  # T sorted next-state rows of the transitions
         self._episode_end: torch.Tensor | None = None  # T last row of each one's episode
 
-    def attach_dataset(self, dataset: Any) -> None:
+    def prepare(self, dataset: TransitionData) -> None:
         """Keep the dataset's rows for goal sampling: ``observations`` [R, o], ``rows`` [T]
-        (sorted next-state rows) and ``episode_end`` [T] (an ``OfflineDataset`` has all three)."""
+        (sorted next-state rows) and ``episode_end`` [T]."""
         self._goal_obs = dataset.observations.to(self.device)
         self._rows = dataset.rows.to(self.device).contiguous()
         self._episode_end = dataset.episode_end.to(self.device).contiguous()
@@ -178,7 +178,7 @@ class HILPAgent(SFAgentBase):
         """
         if self._rows is None or self._goal_obs is None or self._episode_end is None:
             raise RuntimeError("HILP samples goals from the dataset's episodes: call "
-                               "agent.attach_dataset(dataset) before update (the trainer does)")
+                               "agent.prepare(dataset) before update (the trainer does)")
         n, gen, dev = len(batch), self.generator, self.device
         rows = self._rows
         episode_end = self._episode_end[torch.searchsorted(rows, batch.index)]  # N

@@ -191,8 +191,8 @@ class SFAgentBase(Agent):
 
     def __init__(self, cfg: SFConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
-        self._init_common(cfg, action_dim, device, seed,
-                          lambda: self.model_cls(cfg, obs_dim, action_dim))
+        super().__init__(cfg, obs_dim, action_dim, device, seed)
+        self.build_model(lambda: self.model_cls(cfg, obs_dim, action_dim))
         self.target_successor = copy.deepcopy(self.model.successor_net).requires_grad_(False)
         self.psi_optimizer = torch.optim.Adam(self.model.successor_net.parameters(),
                                               lr=cfg.lr_psi, foreach=True)

@@ -29,7 +29,8 @@ class UniformConfig(MethodConfig):
 class UniformAgent(Agent):
     def __init__(self, cfg: UniformConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
-        self._init_common(cfg, action_dim, device, seed, torch.nn.Module)
+        super().__init__(cfg, obs_dim, action_dim, device, seed)
+        self.build_model(torch.nn.Module)
 
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         return {}

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import io
-from types import SimpleNamespace
+from dataclasses import dataclass
 
 import pytest
 import torch
@@ -30,21 +30,38 @@ def one_thread():
     torch.set_num_threads(before)
 
 
-def fake_dataset(n_rows: int = 64, seed: int = 0) -> SimpleNamespace:
-    """What ``attach_dataset`` reads: observations [R, o], rows [T], episode_end [T].
+@dataclass
+class FakeData:
+    """A :class:`~zsrl_bench.agents.protocol.TransitionData` (what ``Agent.prepare`` reads):
+    observations [R, o], actions [R, a], rows [T], episode_end [T], and statistics over the
+    transitions shifted by ``stats_shift`` (another dataset's statistics on the same rows)."""
 
-    Episodes of EPISODE rows; rows are every row but each episode's first (a start state is no
-    next state), as in an ``OfflineDataset``.
-    """
+    observations: torch.Tensor
+    actions: torch.Tensor
+    rows: torch.Tensor
+    episode_end: torch.Tensor
+    stats_shift: float = 0.0
+
+    def statistics(self) -> dict[str, torch.Tensor]:
+        obs, act = self.observations[self.rows - 1], self.actions[self.rows]
+        shift = self.stats_shift
+        return {"obs_mean": obs.mean(0) + shift, "obs_std": obs.std(0) + 0.5 + shift,
+                "action_mean": act.mean(0) + shift, "action_std": act.std(0) + shift}
+
+
+def fake_dataset(n_rows: int = 64, seed: int = 0, stats_shift: float = 0.0) -> FakeData:
+    """Episodes of EPISODE rows; rows are every row but each episode's first (a start state is no
+    next state), as in an ``OfflineDataset``."""
     g = torch.Generator().manual_seed(seed)
     observations = torch.randn(n_rows, OBS_DIM, generator=g)
+    actions = torch.rand(n_rows, ACTION_DIM, generator=g) * 2 - 1
     row = torch.arange(n_rows)
     rows = row[row % EPISODE != 0]
-    return SimpleNamespace(observations=observations, rows=rows,
-                           episode_end=(rows // EPISODE) * EPISODE + EPISODE - 1)
+    return FakeData(observations, actions, rows, (rows // EPISODE) * EPISODE + EPISODE - 1,
+                    stats_shift)
 
 
-def make_batch(n: int = 32, seed: int = 0, dataset: SimpleNamespace | None = None) -> Batch:
+def make_batch(n: int = 32, seed: int = 0, dataset: FakeData | None = None) -> Batch:
     """n transitions of ``dataset`` (default :func:`fake_dataset`), s = row - 1, s' = row."""
     dataset = dataset or fake_dataset()
     g = torch.Generator().manual_seed(seed)

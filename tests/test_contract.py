@@ -35,14 +35,13 @@ METHODS = registry.learning_names()  # the floor (uniform) learns nothing: tests
 
 
 def tiny_agent(name: str, seed: int, stats: bool = True) -> Agent:
+    """The method at its ``tiny`` preset (its defaults when it has none), prepared on the fake
+    dataset; ``stats=False``: on the same rows with other statistics (a restored agent's must
+    come from the checkpoint)."""
     spec = registry.get(name)
-    cfg = dataclasses.replace(spec.config_cls(), **spec.config_cls.PRESETS["tiny"])
+    cfg = dataclasses.replace(spec.config_cls(), **spec.config_cls.PRESETS.get("tiny", {}))
     agent = spec.agent_cls(cfg, OBS_DIM, ACTION_DIM, "cpu", seed)
-    data = fake_dataset()
-    agent.attach_dataset(data)
-    if stats:
-        agent.set_dataset_stats(data.observations.mean(0), data.observations.std(0) + 0.5,
-                                torch.full((ACTION_DIM,), 0.1), torch.full((ACTION_DIM,), 0.5))
+    agent.prepare(fake_dataset(stats_shift=0.0 if stats else 3.0))
     return agent
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from types import SimpleNamespace
 
 import pytest
 import torch
@@ -15,6 +14,7 @@ from tests.agent_checks import (
     ACTION_DIM,
     EPISODE,
     OBS_DIM,
+    FakeData,
     check_update,
     fake_dataset,
     make_batch,
@@ -28,11 +28,10 @@ from zsrl_bench.training.trainer import TrainConfig, algorithm_config
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
-def tiny_agent(seed: int = 0, dataset: SimpleNamespace | None = None,
-               **overrides) -> HILPAgent:
+def tiny_agent(seed: int = 0, dataset: FakeData | None = None, **overrides) -> HILPAgent:
     cfg = dataclasses.replace(HILPConfig(**HILPConfig.PRESETS["tiny"]), **overrides)
     agent = HILPAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", seed)
-    agent.attach_dataset(dataset or fake_dataset())
+    agent.prepare(dataset or fake_dataset())
     return agent
 
 
@@ -95,8 +94,7 @@ def test_random_goals_and_subsampled_rows():
     rows = goal_rows(agent, batch)
     assert 0.3 < (rows != batch.index).float().mean().item() < 0.4  # ~ 0.375 * 62/63
     # a subsample: goals are only rows of its own transitions, rounded down, never before s'
-    sub = SimpleNamespace(observations=data.observations, rows=data.rows[::3],
-                          episode_end=data.episode_end[::3])
+    sub = dataclasses.replace(data, rows=data.rows[::3], episode_end=data.episode_end[::3])
     sub_batch = make_batch(256, dataset=sub)
     sub_agent = tiny_agent(dataset=sub, p_random_goal=0.0, goal_future=0.9)
     sub_rows = goal_rows(sub_agent, sub_batch)
@@ -106,7 +104,7 @@ def test_random_goals_and_subsampled_rows():
 def test_update_without_dataset_raises():
     cfg = HILPConfig(**HILPConfig.PRESETS["tiny"])
     agent = HILPAgent(cfg, OBS_DIM, ACTION_DIM, "cpu", 0)
-    with pytest.raises(RuntimeError, match="attach_dataset"):
+    with pytest.raises(RuntimeError, match="agent.prepare"):
         agent.update(make_batch())
 
 

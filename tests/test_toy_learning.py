@@ -85,7 +85,7 @@ def test_zero_shot_beats_random_policy(name):
     n_updates, settings = TOY_SETTINGS[name]
     cfg = spec.config_cls(**{**_COMMON, **settings})
     agent = spec.agent_cls(cfg, OBS_DIM, ACTION_DIM, "cpu", 0)
-    agent.attach_dataset(toy_goal_rows(data))  # HILP's future-state goals; a no-op for others
+    agent.prepare(toy_goal_rows(data))  # HILP's future-state goals; a no-op for the others
     metrics = train(agent, data, n_updates=n_updates, batch_size=cfg.batch_size, seed=0)
     assert all(torch.isfinite(v) for v in metrics.values())
     for task in TASKS:

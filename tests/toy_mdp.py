@@ -134,7 +134,7 @@ def train(agent: Agent, data: dict[str, torch.Tensor], n_updates: int, batch_siz
 
 
 def toy_goal_rows(data: dict[str, torch.Tensor]) -> SimpleNamespace:
-    """The episode view of a :func:`toy_dataset` that ``Agent.attach_dataset`` expects.
+    """The episode view of a :func:`toy_dataset` that HILP's ``Agent.prepare`` reads.
 
     Rows are the transition indices ``data["index"]``: ``observations[i]`` is s'_i, ``rows`` are
     all indices and ``episode_end[i]`` is the last transition of i's episode, so row i + k - 1

@@ -37,6 +37,7 @@ from zsrl_bench.agents import losses
 from zsrl_bench.agents.protocol import (
     Agent,
     MethodConfig,
+    TransitionData,
     matching_rng_state,
     restore_generator,
 )
@@ -488,11 +489,11 @@ class BreezeAgent(Agent):
     ``seed`` inside ``fork_rng``. Same seed -> bit-identical runs on CPU, across save/load too.
     """
 
+    prepare_copies_observations = True  # prepare() computes the dataset's statistics
+
     def __init__(self, cfg: BreezeConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
-        self.cfg = cfg
-        self.device = torch.device(device)
-        self.z_dim = cfg.z_dim
+        super().__init__(cfg, obs_dim, action_dim, device, seed)  # cfg, device, generator
         cuda = [self.device] if self.device.type == "cuda" else []
         with torch.random.fork_rng(devices=cuda):  # only this agent's generators are seeded
             torch.default_generator.manual_seed(seed)  # networks are built on the CPU
@@ -511,7 +512,6 @@ class BreezeAgent(Agent):
         self.target_forward = copy.deepcopy(self.model.forward_net).requires_grad_(False)
         self.target_backward = copy.deepcopy(self.model.backward_net).requires_grad_(False)
         self._build_optimizers()
-        self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self.act_generator = torch.Generator(device=self.device).manual_seed(seed + 1_000_003)
         if cfg.compile:
             self._compile()
@@ -736,6 +736,12 @@ class BreezeAgent(Agent):
         return {key: value.detach() for key, value in metrics.items()}
 
     # ------------------------------------------------------------ inference
+
+    def prepare(self, dataset: TransitionData) -> None:
+        """The dataset's statistics, to standardise with (``standardize``; the official code's
+        ``normalize_data``): computed here, since no other method needs them."""
+        if self.cfg.standardize:
+            self.set_dataset_stats(**dataset.statistics())
 
     def set_dataset_stats(self, obs_mean: torch.Tensor, obs_std: torch.Tensor,
                           action_mean: torch.Tensor, action_std: torch.Tensor) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import abc
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 import torch
 from torch import nn
@@ -35,7 +35,11 @@ class MethodConfig:
 
     batch_size: int = 512  # transitions per update
 
+    #: named field overrides (``preset=tiny``); optional: the contract tests use ``tiny`` when
+    #: there is one, else the defaults
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
+    #: ranges of this method's own numeric fields (``agents/ranges.py`` has the shared names)
+    RANGES: ClassVar[dict[str, Any]] = {}
 
     @classmethod
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
@@ -75,13 +79,34 @@ def restore_generator(generator: torch.Generator, state: torch.Tensor) -> bool:
     return matching is not None
 
 
-class Agent(abc.ABC):
-    """Base class of a training agent. Subclasses set ``self.model``, ``self.z_dim`` and
-    optimizers.
+class TransitionData(Protocol):
+    """What :meth:`Agent.prepare` may read of the training data; an ``OfflineDataset`` is one.
 
-    Constructor signature every registered agent accepts:
-        ``Agent(cfg, obs_dim, action_dim, device, seed)`` where ``cfg`` is the method's config
-        (a :class:`MethodConfig` dataclass instance).
+    observations [R, o] and actions [R, a]: every stored row; rows [N]: the next-state row of
+    every transition (sorted; transition r is (observations[r - 1], actions[r],
+    observations[r])); episode_end [N]: the last row of each transition's episode;
+    ``statistics()``: {"obs_mean" [o], "obs_std" [o], "action_mean" [a], "action_std" [a]} over
+    the transitions (computed when asked: a copy of the observations).
+    """
+
+    observations: torch.Tensor
+    actions: torch.Tensor
+    rows: torch.Tensor
+    episode_end: torch.Tensor
+
+    def statistics(self) -> dict[str, torch.Tensor]: ...
+
+
+class Agent(abc.ABC):
+    """Base class of a training agent.
+
+    Every registered agent is built as ``Agent(cfg, obs_dim, action_dim, device, seed)`` (``cfg``
+    its :class:`MethodConfig` instance) and starts with ``super().__init__(...)``, which keeps
+    ``cfg``, ``obs_dim``, ``action_dim``, ``device``, ``seed`` and ``z_dim`` (``cfg.z_dim``) and
+    makes ``self.generator``, seeded, on the device: every random draw of ``update`` comes from
+    it, and ``state_dict`` saves it. It then builds its inference model with
+    :meth:`build_model` (from ``seed``, the global RNG untouched) and its optimizers, and names
+    what a checkpoint holds in ``state_attributes``.
     """
 
     model: nn.Module
@@ -89,18 +114,30 @@ class Agent(abc.ABC):
     #: True when the z of a goal depends on the current state (HILP, SF: phi(g) - phi(s)); the
     #: evaluator then calls :meth:`infer_z_from_goal_at` at every step of a goal task
     goal_z_per_step: ClassVar[bool] = False
+    #: True when :meth:`prepare` computes ``dataset.statistics()`` (a copy of the observations:
+    #: the launcher's memory estimate budgets it per worker for such methods only)
+    prepare_copies_observations: ClassVar[bool] = False
 
-    def _init_common(self, cfg: Any, action_dim: int, device: str | torch.device, seed: int,
-                     build_model: Callable[[], nn.Module]) -> None:
-        """What every agent's constructor does first: keep ``cfg``, ``device``, ``z_dim``
-        (``cfg.z_dim``) and ``action_dim``; build the model from ``seed`` without touching the
-        global RNG and move it to the device; make ``self.generator``, seeded, on the device."""
+    def __init__(self, cfg: Any, obs_dim: int, action_dim: int, device: str | torch.device,
+                 seed: int) -> None:
         self.cfg = cfg
-        self.device = torch.device(device)
-        self.z_dim = cfg.z_dim
+        self.obs_dim = obs_dim
         self.action_dim = action_dim
-        self.model = build_seeded(seed, build_model).to(self.device)
+        self.device = torch.device(device)
+        self.seed = seed
+        self.z_dim = int(cfg.z_dim)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
+
+    def build_model(self, build: Callable[[], M]) -> M:
+        """``self.model = build()``: initialised from ``seed`` on the CPU without touching the
+        global RNG (:func:`build_seeded`), then moved to the device; returns it."""
+        self.model = build_seeded(self.seed, build).to(self.device)
+        return self.model
+
+    def prepare(self, dataset: TransitionData) -> None:  # noqa: B027 (optional hook)
+        """Called once before training with the training data; a method keeps what it needs
+        (HILP: the episodes, for future-state goals; BREEZE: the statistics it standardises
+        with). The default needs nothing. Must not draw from ``self.generator``."""
 
     @abc.abstractmethod
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
@@ -109,15 +146,6 @@ class Agent(abc.ABC):
         Returns scalar metrics as detached 0-dim tensors (not floats) so that no host-device sync
         happens inside the update; the trainer converts them with ``float()`` only at log steps.
         """
-
-    def set_dataset_stats(self, obs_mean: torch.Tensor, obs_std: torch.Tensor,  # noqa: B027
-                          action_mean: torch.Tensor, action_std: torch.Tensor) -> None:
-        """Dataset statistics before training ([o], [o], [a], [a]); the default ignores them."""
-
-    def attach_dataset(self, dataset: Any) -> None:  # noqa: B027 (optional hook)
-        """Receives the training ``OfflineDataset`` before training, for methods that sample from
-        it beyond the batch (e.g. HILP's future-state goals via ``dataset.episode_end``);
-        the default ignores it."""
 
     # The defaults delegate to the inference model, which most methods give these methods.
     @torch.no_grad()
@@ -161,9 +189,7 @@ class Agent(abc.ABC):
     def state_dict(self) -> dict[str, Any]:
         """All training state: every ``state_attributes`` entry and the generator's state."""
         state = {name: getattr(self, name).state_dict() for name in self.state_attributes}
-        generator = getattr(self, "generator", None)
-        if generator is not None:
-            state["generator"] = generator.get_state()
+        state["generator"] = self.generator.get_state()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:

@@ -2,9 +2,10 @@
 
 A worker's dataset arrays and transition index (two int64 per transition) are memory-mapped
 from the dataset's cache, so workers on one dataset share them (``benchmarks/scale.py``): the
-estimate counts the grid's largest dataset once, plus per worker its private part: the one-off
-copy the dataset statistics make (observations and actions of every transition) and the process
-with its networks and optimizer state.
+estimate counts the grid's largest dataset once, plus per worker its private part: the process
+with its networks and optimizer state and, for a method whose ``prepare`` computes the dataset's
+statistics (``Agent.prepare_copies_observations``: BREEZE), their one-off copy of the
+observations and actions of every transition.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root
 from zsrl_bench.launch.grid import Cell
 
@@ -73,6 +75,17 @@ def dataset_rows(folder: Path) -> int | None:
     return rows or None
 
 
+def copies_observations(method: str) -> bool:
+    """Whether the method's ``prepare`` copies the observations (BREEZE's statistics); an
+    unregistered name counts as one that does."""
+    from zsrl_bench.agents import registry  # the plug-ins import torch
+
+    try:
+        return registry.get(method).agent_cls.prepare_copies_observations
+    except UserError:
+        return True
+
+
 def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
     """The estimate for running ``cells`` locally; None when no dataset's size is known yet."""
     from zsrl_bench.envs import get_domain
@@ -93,6 +106,7 @@ def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
     rows, row_bytes = sized[largest]
     process = max(PRESET_PROCESS_GIB if c.config.preset else
                   PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
-    per_worker = process + rows * row_bytes / GIB  # the statistics copy
+    copies = any(copies_observations(c.method) for c in cells)
+    per_worker = process + (rows * row_bytes / GIB if copies else 0.0)
     return MemoryEstimate(rows * (row_bytes + 16) / GIB, per_worker, available_gib(),
                           "/".join(largest))

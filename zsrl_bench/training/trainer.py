@@ -179,10 +179,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
                                                 self.dataset.action_dim, self.device, cfg.seed)
-        self.agent.attach_dataset(self.dataset)
-        stats = self.dataset.statistics()
-        self.agent.set_dataset_stats(stats["obs_mean"], stats["obs_std"], stats["action_mean"],
-                                     stats["action_std"])
+        self.agent.prepare(self.dataset)  # what the method needs of the data (most: nothing)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         # Goal domains infer z from each task's goal observation (robot part: dataset row 0).
         self.goals: dict[str, torch.Tensor] = {}
