@@ -26,12 +26,22 @@ from tests.agent_checks import (
     roundtrip,
     tensors_of,
 )
+from tests.readme_method import readme_method, registered_readme_method
 from zsrl_bench import cli
 from zsrl_bench.agents import registry
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-METHODS = registry.learning_names()  # the floor (uniform) learns nothing: tests/test_uniform.py
+pytestmark = pytest.mark.usefixtures("one_thread", "readme_method_registered")
+# the README's add-a-method example is held to the same contract, saved as a file
+README_METHOD = readme_method()[1]
+# the floor (uniform) learns nothing: tests/test_uniform.py
+METHODS = [*registry.learning_names(), README_METHOD]
+
+
+@pytest.fixture(scope="module")
+def readme_method_registered(tmp_path_factory: pytest.TempPathFactory):
+    with registered_readme_method(tmp_path_factory.mktemp("readme_method")) as name:
+        yield name
 
 
 def tiny_agent(name: str, seed: int, stats: bool = True) -> Agent:
@@ -50,7 +60,8 @@ def test_every_method_declares_the_contract():
     for name in METHODS:
         spec = registry.get(name)
         assert issubclass(spec.config_cls, MethodConfig) and issubclass(spec.agent_cls, Agent)
-        assert {"demo", "tiny"} <= set(spec.config_cls.PRESETS), name
+        if name != README_METHOD:  # presets are optional; the shipped methods have both
+            assert {"demo", "tiny"} <= set(spec.config_cls.PRESETS), name
         cfg = spec.config_cls()
         for preset in spec.config_cls.PRESETS.values():
             dataclasses.replace(cfg, **preset)  # every preset key is a field
@@ -159,8 +170,9 @@ def test_checkpoint_from_another_device_loads_weights_and_keeps_fresh_generators
 @pytest.mark.parametrize("name", METHODS)
 def test_trains_through_the_cli(name, collected_root: Path, tmp_path: Path):
     run = tmp_path / name
+    preset = ["preset=tiny"] if "tiny" in registry.get(name).config_cls.PRESETS else []
     code = cli.main(["train", f"algorithm={name}", "domain=walker", "dataset=random",
-                     "source=local", "preset=tiny", "steps=4", "eval_every=4", "log_every=2",
+                     "source=local", *preset, "steps=4", "eval_every=4", "log_every=2",
                      "eval_episodes=1", "tasks=[stand]", "reward_set_size=100",
                      "progress=false", f"run_dir={run}", f"data_root={collected_root}"])
     assert code == 0
@@ -170,3 +182,34 @@ def test_trains_through_the_cli(name, collected_root: Path, tmp_path: Path):
     assert len(rows) == 3  # header, steps 2 and 4
     final = json.loads((run / "final.json").read_text())
     assert 0 <= final["last"]["tasks"]["stand"]["iqm"] <= 1000
+
+
+@pytest.fixture(scope="module")
+def kitchen_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small Minari-layout Kitchen dataset (3 episodes of 100 steps)."""
+    import numpy as np
+
+    from tests.test_kitchen import write_minari
+
+    root = tmp_path_factory.mktemp("kitchen")
+    write_minari(root, "mixed", {i: 100 for i in range(3)}, rng=np.random.default_rng(0))
+    return root
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_trains_and_evaluates_on_a_goal_conditioned_domain(name, kitchen_root: Path,
+                                                           tmp_path: Path, monkeypatch):
+    """Kitchen: z comes from the task's goal (infer_z_from_goal, per step for methods that
+    declare goal_z_per_step), not from a reward set."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))  # no user datasets in the lookup
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
+    run = tmp_path / name
+    preset = ["preset=tiny"] if "tiny" in registry.get(name).config_cls.PRESETS else []
+    code = cli.main(["train", f"algorithm={name}", "domain=kitchen", "dataset=mixed",
+                     "source=minari", *preset, "steps=2", "eval_every=2", "log_every=2",
+                     "eval_episodes=1", "progress=false", f"run_dir={run}",
+                     f"data_root={kitchen_root}"])
+    assert code == 0
+    final = json.loads((run / "final.json").read_text())
+    assert list(final["last"]["tasks"]) == ["mixed"]
+    assert 0.0 <= final["last"]["tasks"]["mixed"]["iqm"] <= 4.0

@@ -7,13 +7,12 @@ from pathlib import Path
 
 import pytest
 
+from tests.readme_method import registered_readme_method
 from zsrl_bench import cli
 from zsrl_bench.agents import registry
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.collect import collect
 from zsrl_bench.training.trainer import TrainConfig, Trainer
-
-README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def test_algorithms_command_lists_fb(capsys: pytest.CaptureFixture) -> None:
@@ -38,22 +37,16 @@ def test_registering_a_name_twice_is_refused() -> None:
 
 
 def test_readme_example_method_trains_through_the_harness(tmp_path: Path) -> None:
-    block = re.search(r"```python\n(# algorithms/zero_action.py\n.*?)```", README.read_text(), re.S)
-    assert block, "README lost its add-a-method example"
-    namespace: dict = {}
-    exec(compile(block.group(1), "README.md", "exec"), namespace)  # noqa: S102 - our own README
-    try:
-        assert "zero_action" in registry.names()
+    with registered_readme_method(tmp_path) as name:
+        assert name in registry.names()
         root = tmp_path / "data"
         collect("walker", "random", 1, root, seed=0)
-        cfg = TrainConfig(algorithm="zero_action", domain="walker", dataset="random",
-                          source="local", steps=4, eval_every=4, eval_episodes=2, log_every=2,
-                          tasks=["stand"],
+        cfg = TrainConfig(algorithm=name, domain="walker", dataset="random", source="local",
+                          steps=4, eval_every=4, eval_episodes=2, log_every=2, tasks=["stand"],
                           reward_set_size=100, progress=False, run_dir=str(tmp_path / "run"),
                           data_root=str(root))
         meta = Trainer(cfg).run()
         assert meta["status"] == "finished"
         returns = (tmp_path / "run" / "eval.csv").read_text().splitlines()
         assert len(returns) == 1 + 2  # header + two episodes of stand
-    finally:
-        registry._REGISTRY.pop("zero_action", None)
+    assert name not in registry.names()
