@@ -92,14 +92,12 @@ class ConservativeFBAgent(FBAgent):
             policy_obs = torch.cat([batch.obs.repeat(p, 1), batch.next_obs.repeat(p, 1)])  # 2pN x o
             policy = self.model.actor.sample(policy_obs, z.repeat(2 * p, 1), cfg.actor_noise_std,
                                              cfg.actor_noise_clip, self.generator)  # 2pN x a
-        net = self.model.forward_net
         obs = torch.cat([batch.obs.repeat(u, 1), policy_obs])  # (u+2p)N x o
-        h_sa = net.obs_action_embed(torch.cat([obs, torch.cat([uniform, policy])], dim=-1))
-        # phi(s, z) does not depend on the action: embed s and s' once, repeat the embeddings
-        h_sz = net.obs_z_embed(torch.cat([torch.cat([batch.obs, batch.next_obs]), z.repeat(2, 1)],
-                                         dim=-1))  # 2N x embed
-        h_sz = torch.cat([h_sz[:n].repeat(u + p, 1), h_sz[n:].repeat(p, 1)])  # (u+2p)N x embed
-        sampled = net.heads(torch.cat([h_sa, h_sz], dim=-1))  # k x (u+2p)N x d
+        # phi(s, z) does not depend on the action: s and s' are embedded once each, s's
+        # embedding tiled for the uniform and pi(s) rows, s''s for the pi(s') rows
+        sampled = self.model.forward_net.many_actions(
+            obs, torch.cat([uniform, policy]), torch.cat([batch.obs, batch.next_obs]),
+            z.repeat(2, 1), [(n, u + p), (n, p)])  # k x (u+2p)N x d
         sampled = sampled.view(f.shape[0], u + 2 * p, n, -1)  # k x (u+2p) x N x d
         dataset = f.unsqueeze(1).expand(-1, p, -1, -1)  # k x p x N x d
         return torch.cat([sampled, dataset], dim=1)  # k x S x N x d

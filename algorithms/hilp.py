@@ -193,7 +193,14 @@ class HILPAgent(SFAgentBase):
         return self._goal_obs[torch.where(use_random, random_rows, future)]
 
     def feature_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Expectile value loss of V_k(s, g) = -||phi_k(s) - phi_k(g)|| on future-state goals."""
+        """Expectile value loss of V_k(s, g) = -||phi_k(s) - phi_k(g)|| on future-state goals
+        (loss and metrics; :meth:`feature_step` does the rest)."""
+        loss, metrics, _ = self._value_loss(batch)
+        return loss, metrics
+
+    def _value_loss(self, batch: Batch
+                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor]:
+        """(loss, metrics, batch mean of phi_1(s) [d] before the step, for the running mean)."""
         cfg, n = self.cfg, len(batch)
         goals = self.sample_goals(batch)  # N x o
         reached = ((batch.obs - goals).norm(dim=-1) < 1e-6).float()  # N
@@ -208,18 +215,23 @@ class HILPAgent(SFAgentBase):
         v_all = torch.stack([hilp_value(out[:n], out[n:]) for out in outs])  # 2 x N
         loss, adv = hilp_value_loss(v_all, torch.stack(target_v_next), torch.stack(target_v),
                                     reward, mask, cfg.hilp_gamma, cfg.expectile)
-        self._phi1_obs_mean = outs[0][:n].detach().mean(0)  # d, for the running mean
-        if not cfg.phi_target_after_step:  # the HILP code: towards phi before its step
-            polyak_update_(self.target_phi, self.model.features.phi, cfg.phi_tau)
-        return loss, {"hilp_v_mean": v_all.detach().mean(),
-                      "hilp_adv_mean": adv.mean(),
-                      "hilp_accept_prob": (adv >= 0).float().mean()}
+        metrics = {"hilp_v_mean": v_all.detach().mean(), "hilp_adv_mean": adv.mean(),
+                   "hilp_accept_prob": (adv >= 0).float().mean()}
+        return loss, metrics, outs[0][:n].detach().mean(0)
 
-    def after_feature_step(self) -> None:
-        """Running mean <- momentum update with the (pre-step) batch mean of phi_1(s), as the
-        HILP code; with ``phi_target_after_step`` also target phi's <- Polyak(phi_tau) here."""
-        if self.cfg.phi_target_after_step:
-            polyak_update_(self.target_phi, self.model.features.phi, self.cfg.phi_tau)
+    def feature_step(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """HILP's whole phi update, in the HILP code's order: the value loss; target phi's <-
+        Polyak(phi_tau) towards phi before its step (after it with ``phi_target_after_step``);
+        the optimizer step; the running mean <- momentum update with the pre-step batch mean of
+        phi_1(s)."""
+        cfg = self.cfg
+        loss, metrics, phi1_mean = self._value_loss(batch)
+        if not cfg.phi_target_after_step:
+            polyak_update_(self.target_phi, self.model.features.phi, cfg.phi_tau)
+        self._step_features(loss)
+        if cfg.phi_target_after_step:
+            polyak_update_(self.target_phi, self.model.features.phi, cfg.phi_tau)
         mean = self.model.features.running_mean
-        m = self.cfg.feature_mean_momentum
-        mean.mul_(m).add_(self._phi1_obs_mean, alpha=1.0 - m)
+        m = cfg.feature_mean_momentum
+        mean.mul_(m).add_(phi1_mean, alpha=1.0 - m)
+        return {"feature_loss": loss, **metrics}

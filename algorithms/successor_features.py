@@ -180,8 +180,9 @@ class SFModel(nn.Module):
 class SFAgentBase(Agent):
     """SF training agent: model, target psi, Adam optimizers and a seeded generator.
 
-    Subclasses set ``model_cls`` and implement :meth:`feature_loss`; they may override
-    :meth:`cumulant`, :meth:`after_feature_step` and the state hooks. As for FB, networks are
+    Subclasses set ``model_cls`` and implement :meth:`feature_loss` (a pure loss); they may
+    override :meth:`cumulant`, :meth:`feature_step` (the whole feature update, when it does more
+    than one optimizer step on that loss) and the state hooks. As for FB, networks are
     initialised from ``seed`` without touching the global RNG and every draw in :meth:`update`
     comes from ``self.generator``, so equal seeds give bit-identical agents on CPU.
     """
@@ -209,10 +210,20 @@ class SFAgentBase(Agent):
 
     @abc.abstractmethod
     def feature_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The feature net's loss (scalar, with gradient) and its metrics."""
+        """The feature net's loss (scalar, with gradient) and its metrics; no side effects."""
 
-    def after_feature_step(self) -> None:
-        """Called after the feature optimizer step (targets, running statistics)."""
+    def feature_step(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """One update of the features: a (gradient-clamped) optimizer step on
+        :meth:`feature_loss`; returns ``feature_loss`` and the loss's metrics."""
+        loss, metrics = self.feature_loss(batch)
+        self._step_features(loss)
+        return {"feature_loss": loss, **metrics}
+
+    def _step_features(self, loss: torch.Tensor) -> None:
+        self.feature_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        clamp_grads_(list(self.model.features.parameters()), self.cfg.grad_clamp)
+        self.feature_optimizer.step()
 
     # ------------------------------------------------------------ update
 
@@ -246,15 +257,6 @@ class SFAgentBase(Agent):
                 "target_Q": (target * z).sum(-1).mean(),
                 "phi_norm": cumulant.norm(dim=-1).mean()}
 
-    def _update_features(self, batch: Batch) -> dict[str, torch.Tensor]:
-        loss, metrics = self.feature_loss(batch)
-        self.feature_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        clamp_grads_(list(self.model.features.parameters()), self.cfg.grad_clamp)
-        self.feature_optimizer.step()
-        self.after_feature_step()
-        return {"feature_loss": loss, **metrics}
-
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """z sampling -> psi step -> feature step -> actor step -> Polyak psi. 0-dim metrics.
 
@@ -265,7 +267,7 @@ class SFAgentBase(Agent):
             cumulant = self.cumulant(batch.obs, batch.next_obs)  # N x d
         z = self._sample_z(cumulant)
         metrics = self._update_successor(batch, z, cumulant)
-        metrics.update(self._update_features(batch))
+        metrics.update(self.feature_step(batch))
         m = self.model
         metrics.update(deterministic_actor_step(m.actor, m.successor_net, self.actor_optimizer,
                                                 batch.obs, z, self.cfg.actor_noise_std,

@@ -103,9 +103,27 @@ class ForwardNet(nn.Module):
         _init_(self, arch.orthogonal_init)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        h_sa = self.obs_action_embed(torch.cat([obs, action], dim=-1))  # B x embed
-        h_sz = self.obs_z_embed(torch.cat([obs, z], dim=-1))  # B x embed
-        return self.heads(torch.cat([h_sa, h_sz], dim=-1))  # n_heads x B x d
+        h_sa = self.obs_action_embed(torch.cat([obs, action], dim=-1))  # N x embed
+        h_sz = self.obs_z_embed(torch.cat([obs, z], dim=-1))  # N x embed
+        return self.heads(torch.cat([h_sa, h_sz], dim=-1))  # n_heads x N x d
+
+    def many_actions(self, obs: torch.Tensor, action: torch.Tensor, state_obs: torch.Tensor,
+                     state_z: torch.Tensor, tiling: Sequence[tuple[int, int]]) -> torch.Tensor:
+        """F for many actions per state, embedding each (state, z) pair once.
+
+        obs [M, o], action [M, a]: the M rows; state_obs [G, o], state_z [G, d]: the distinct
+        (s, z) pairs, in blocks; ``tiling`` [(rows, times), ...]: block after block, ``rows``
+        pairs whose embeddings are tiled ``times`` times (as ``Tensor.repeat``), giving the M
+        rows' pairs in order. Returns [n_heads, M, d], equal to ``forward`` on those rows, with
+        phi(s, z) computed G times instead of M (VCFB's and MCFB's sampled actions).
+        """
+        h_sa = self.obs_action_embed(torch.cat([obs, action], dim=-1))  # M x embed
+        h_sz = self.obs_z_embed(torch.cat([state_obs, state_z], dim=-1))  # G x embed
+        blocks, start = [], 0
+        for rows, times in tiling:
+            blocks.append(h_sz[start:start + rows].repeat(times, 1))
+            start += rows
+        return self.heads(torch.cat([h_sa, torch.cat(blocks)], dim=-1))  # n_heads x M x d
 
 
 class StateEmbedding(nn.Module):
