@@ -31,6 +31,8 @@ from torch.profiler import ProfilerActivity, profile
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _script import OneLineParser  # noqa: E402 (benchmarks/ is the script's folder)
+
 from algorithms.breeze.agent import BreezeAgent, BreezeConfig  # noqa: E402
 from zsrl_bench.data.batch import Batch  # noqa: E402
 
@@ -94,7 +96,7 @@ def profile_split(agent: BreezeAgent, batches: list[Batch],
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=3)
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--device", default="cpu")

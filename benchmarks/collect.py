@@ -16,7 +16,6 @@ env steps per CPU second of this process (= the idle-core rate with ``--threads 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -27,6 +26,8 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _script import OneLineParser  # noqa: E402 (benchmarks/ is the script's folder)
 
 from zsrl_bench.data.policies import make_policy  # noqa: E402
 from zsrl_bench.envs import get_domain  # noqa: E402
@@ -78,7 +79,7 @@ def measure(domain: str, policy_name: str, preset: str | None, seed_steps: int,
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--domains", default="walker,quadruped,jaco")
     parser.add_argument("--policies", default="random," + ",".join(LEARNING))
     parser.add_argument("--presets", default="urlb,cpu", help="urlb (defaults) and/or cpu")

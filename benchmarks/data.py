@@ -10,7 +10,6 @@ Targets (checked in ``targets``): relabel >= 15k walker states/s with 2 processe
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -26,6 +25,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _script import OneLineParser  # noqa: E402 (benchmarks/ is the script's folder)
 
 from zsrl_bench.data.collect import collect  # noqa: E402
 from zsrl_bench.data.dataset import OfflineDataset, load_raw  # noqa: E402
@@ -123,7 +124,7 @@ def bench_sample(dataset: OfflineDataset, batch_size: int = 512, repeats: int = 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data-dir", type=Path, default=None,
                         help="where to collect/reuse the benchmark datasets (default: temp dir)")
     parser.add_argument("--load-episodes", type=int, default=200)

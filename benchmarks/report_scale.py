@@ -11,7 +11,6 @@ method and protocol with rliable 1.2.0). Target: the report in under a minute.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -23,6 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _script import OneLineParser  # noqa: E402 (benchmarks/ is the script's folder)
+
 from analysis.report import build_report  # noqa: E402
 from tests.synthetic_runs import write_grid  # noqa: E402
 
@@ -33,7 +34,7 @@ TARGET_S = 60.0
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dir", default=None, help="results root (default: a temp dir, removed)")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap reps")
     parser.add_argument("--seeds", type=int, default=5)

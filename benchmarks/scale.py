@@ -38,6 +38,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _script import run_script  # noqa: E402 (benchmarks/ is the script's folder)
+
 from zsrl_bench.core.config import parse  # noqa: E402
 from zsrl_bench.envs import get_domain  # noqa: E402
 
@@ -208,4 +210,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(run_script(main, ScaleConfig, __doc__))

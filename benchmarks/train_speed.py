@@ -30,6 +30,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _script import run_script  # noqa: E402 (benchmarks/ is the script's folder)
+
 from zsrl_bench.agents import registry  # noqa: E402
 from zsrl_bench.core.config import parse  # noqa: E402
 from zsrl_bench.data.batch import Batch  # noqa: E402
@@ -178,4 +180,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(run_script(main, SpeedConfig, __doc__))
