@@ -3,10 +3,13 @@
 FB representations learned in-sample: an expectile value V(s, z) replaces the policy's bootstrap
 in a regularised F loss (F-reg), the policy is a task-conditioned diffusion model trained by
 advantage-weighted regression, the next actions of the FB target mix dataset actions with the best
-of K_train policy samples, and F and B are attention networks. One readable file: config, model,
-agent; BREEZE's own blocks sit beside it (``algorithms/breeze/diffusion.py``,
-``attention_nets.py``), the per-domain tables are data (``hparams.py``), and the shared pieces come
-from ``zsrl_bench.agents.losses`` and ``zsrl_bench.nets``. Formulas and paper-vs-code choices:
+of K_train policy samples, and F and B are attention networks. This file: the model, the losses
+and the update; the other pieces sit beside it, one job each: the options (``config.py``), the
+policies and the Gaussian ablation (``policies.py``, ``diffusion.py``), acting by rejection
+sampling and ``compile_act`` (``sampling.py``), the checkpointed dropout stream
+(``dropout_stream.py``), attention F and transformer B (``attention_nets.py``), the per-domain
+tables (``hparams.py``); the shared pieces come from ``zsrl_bench.agents.losses`` and
+``zsrl_bench.nets``. Formulas and paper-vs-code choices:
 ``docs/methods/breeze.md``.
 
 Every network sees standardised inputs: s_n = (s - mu_s)/(sigma_s + 1e-5), a_n likewise; actions
@@ -19,11 +22,9 @@ d = z dim.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import torch
 from torch import nn
@@ -31,12 +32,13 @@ from torch.optim.lr_scheduler import CosineAnnealingWarmRestarts
 from torch.profiler import record_function
 
 from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBackwardNet
-from algorithms.breeze.diffusion import DiffusionPolicy
-from algorithms.breeze.hparams import breeze_hparams
+from algorithms.breeze.config import STD_EPS, BreezeConfig
+from algorithms.breeze.dropout_stream import DropoutStream
+from algorithms.breeze.policies import build_policy
+from algorithms.breeze.sampling import compiled_select, rejection_sample
 from zsrl_bench.agents import losses
 from zsrl_bench.agents.protocol import (
     Agent,
-    MethodConfig,
     TransitionData,
     matching_rng_state,
     restore_generator,
@@ -51,162 +53,6 @@ from zsrl_bench.nets.layers import (
     polyak_update_,
     sqrt_d_normalize,
 )
-
-STD_EPS = 1e-5  # (x - mu) / (sigma + STD_EPS)
-POLICIES = ("diffusion", "gaussian")
-
-
-@dataclass
-class BreezeConfig(MethodConfig):
-    """BREEZE hyperparameters. Defaults: the paper's general table and its Walker-RND full row.
-
-    The seven per-domain fields (``k_train`` .. ``alpha``) are set per run by :meth:`for_run` from
-    the paper's tables; presets and ``agent.<field>=`` overrides come after it.
-    """
-
-    z_dim: int = 50  # dimension d of z and of the F / B outputs
-    gamma: float = 0.98  # discount of the successor measure
-    # --- per-domain (table:hyp_domain_full / table:hyp_domain_small) ---
-    k_train: int = 9  # diffusion candidates per next state for the FB target's a'
-    rho_a: float = 0.1  # probability that a' is the dataset next action instead
-    k_eval: int = 64  # candidates per state when acting; the best by min_k F_k^T z is taken
-    expectile: float = 0.99  # expectile tau of the V loss
-    omega_q: float = 0.001  # weight of the F-reg loss
-    diffusion_steps: int = 5  # diffusion steps T
-    alpha: float = 0.05  # inverse temperature of the advantage weights exp(alpha * (Q - V))
-    # --- general ---
-    ortho_coef: float = 10.0  # weight of the orthonormality loss on B
-    z_mix_ratio: float = 0.5  # prob. a training z is sqrt(d)*normalize(B(s_perm)) instead
-    target_tau: float = 0.01  # Polyak rate of the target F and B, every update
-    policy_ema: float = 0.001  # EMA rate of the acting (target) policy, every update
-    weight_clip: float = 100.0  # upper clip of the advantage weights
-    # clip policy samples to the action box [-1, 1] (in standardised units) after every denoising
-    # step, as IDQL's sampler (a switch); False: no clipping, as the official code
-    clip_samples: bool = False
-    # F-reg's bootstrap V(s', z) from V after this update's V step (a switch); False: V before
-    # its step, as the official code (V_next is computed before the V update)
-    freg_updated_v: bool = False
-    freg_detach_b: bool = False  # detach B in F-reg's implicit reward (official code: False)
-    standardize: bool = True  # standardise states and actions with the dataset statistics
-    # --- ablations (table:component_abl) ---
-    fb_enhancement: bool = True  # attention F and transformer B; False: FB's MLP F and B
-    policy: str = "diffusion"  # diffusion | gaussian (Gaussian policy, same weighted regression)
-    # --- attention F ---
-    f_preprocessor_dims: tuple[int, ...] = (1024, 1024, 512)  # phi(s,a), phi(s,z); last = token
-    f_blocks: int = 2  # self-attention blocks
-    f_ff_dim: int = 2048  # inner width of each block's feed-forward
-    f_head_hidden_dim: int = 256  # hidden width of each (linear) output head
-    f_dropout: float = 0.1  # dropout in the blocks
-    f_heads: int = 2  # number of F heads; targets, V targets and selection use their minimum
-    # --- transformer B ---
-    b_d_model: int = 256  # token width
-    b_heads: int = 8  # attention heads
-    b_encoder_layers: int = 2  # encoder layers
-    b_decoder_layers: int = 2  # decoder layers
-    b_ff_dim: int = 2048  # feed-forward width
-    b_dropout: float = 0.1  # dropout
-    # --- MLP F and B (fb_enhancement=False: FB's networks) ---
-    # zero-shot-rl's FB layout (zsrl_bench.nets.forward_backward.LAYOUTS["zero_shot_rl"]),
-    # preprocessors as above
-    mlp_f_hidden_dim: int = 1024  # hidden width of each MLP F head
-    mlp_b_hidden_dim: int = 256  # hidden width of the MLP B
-    # --- V(s, z) ---
-    v_hidden_dims: tuple[int, ...] = (512, 512)  # Linear-LN-Tanh, then Linear-ReLU
-    # --- policy ---
-    policy_hidden_dim: int = 1024  # residual width of the noise predictor (Gaussian: MLP width)
-    policy_blocks: int = 3  # residual blocks
-    policy_ff_mult: int = 4  # inner width = hidden * mult in each block (IDQL)
-    policy_dropout: float = 0.1  # dropout at the start of each block
-    time_dim: int = 64  # learned Fourier time features
-    time_hidden_dim: int = 128  # width of the time MLP
-    gaussian_hidden_layers: int = 3  # hidden layers of the Gaussian policy's MLP
-    # --- optimisation (AdamW everywhere, as the official code) ---
-    lr_f: float = 1e-4  # learning rate of F
-    lr_b: float = 1e-4  # learning rate of B
-    fb_weight_decay: float = 0.03  # AdamW weight decay of F and B
-    fb_betas: tuple[float, ...] = (0.9, 0.99)  # AdamW betas of F and B
-    lr_schedule: bool = True  # cosine annealing with warm restarts on F/B, stepped every update
-    lr_restart_period: int = 5  # T_0, in updates
-    lr_restart_mult: int = 2  # T_mult
-    lr_min: float = 1e-5  # eta_min
-    lr_value: float = 3e-4  # learning rate of V
-    value_weight_decay: float = 0.03  # AdamW weight decay of V
-    value_betas: tuple[float, ...] = (0.9, 0.99)  # AdamW betas of V
-    lr_actor: float = 1e-4  # learning rate of the policy
-    actor_weight_decay: float = 0.01  # AdamW weight decay of the policy (torch default)
-    actor_betas: tuple[float, ...] = (0.9, 0.999)  # AdamW betas of the policy (torch default)
-    grad_clamp: float = 1.0  # element-wise gradient clamp of F/B and the policy (0 disables)
-    # --- implementation ---
-    # keep dropout on in the no-grad passes of an update (targets, candidate scoring, z mix,
-    # advantage weights, next-action sampling), as the official code, whose nets stay in train
-    # mode between evaluations; False (a switch) runs those passes in eval mode
-    no_grad_dropout: bool = True
-    compile: bool = False  # torch.compile F, B, V and the policy networks
-    # torch.compile act's K x T sampling loop and candidate scoring as one graph (CUDA: a CUDA
-    # graph); equal to eager within float tolerance
-    compile_act: bool = False
-    max_sample_rows: int = 16384  # act/diagnostics sample at most this many rows per call
-    diag_k: int = 0  # candidates for the Q diagnostic's action (0: k_eval, as act)
-
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        # small nets for demos and laptop runs; same losses and rates; fewer candidates
-        "demo": {
-            "f_preprocessor_dims": (256, 256, 128),
-            "f_ff_dim": 512,
-            "f_head_hidden_dim": 128,
-            "b_d_model": 64,
-            "b_heads": 4,
-            "b_ff_dim": 256,
-            "mlp_f_hidden_dim": 256,
-            "mlp_b_hidden_dim": 128,
-            "v_hidden_dims": (256, 256),
-            "policy_hidden_dim": 256,
-            "batch_size": 256,
-            "diffusion_steps": 5,
-            "k_train": 2,
-            "k_eval": 8,
-        },
-        # smallest nets, for smoke tests of the trainer and CLI on CPU
-        "tiny": {
-            "z_dim": 8,
-            "f_preprocessor_dims": (32, 32),
-            "f_ff_dim": 32,
-            "f_head_hidden_dim": 32,
-            "b_d_model": 32,
-            "b_heads": 4,
-            "b_encoder_layers": 1,
-            "b_decoder_layers": 1,
-            "b_ff_dim": 32,
-            "mlp_f_hidden_dim": 32,
-            "mlp_b_hidden_dim": 32,
-            "v_hidden_dims": (32, 32),
-            "policy_hidden_dim": 32,
-            "policy_blocks": 2,
-            "policy_ff_mult": 1,
-            "time_dim": 8,
-            "time_hidden_dim": 16,
-            "gaussian_hidden_layers": 2,
-            "batch_size": 32,
-            "diffusion_steps": 3,
-            "k_train": 4,
-            "k_eval": 4,
-        },
-    }
-
-    def __post_init__(self) -> None:
-        # numeric ranges (k_train, k_eval, diffusion_steps >= 1, rho_a in [0, 1], ...) are
-        # checked by name with every method's (zsrl_bench/agents/ranges.py)
-        if self.policy not in POLICIES:
-            raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {self.policy!r}")
-
-    @classmethod
-    def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
-        """Per-run defaults: the paper's per-domain row for (domain, dataset, regime)."""
-        return breeze_hparams(domain, dataset, regime)
-
-
-MIN_PADDED_STATES = 16  # compile_act's smallest bucket of states per call
-
 
 # ---------------------------------------------------------------- pure loss pieces
 
@@ -229,83 +75,7 @@ def advantage_weights(q: torch.Tensor, v: torch.Tensor, alpha: float,
     return torch.exp(alpha * (q - v)).clamp(max=clip).detach()
 
 
-def rejection_sample(sample: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-                     q_value: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor],
-                     obs: torch.Tensor, z: torch.Tensor, k: int) -> torch.Tensor:
-    """The best of k policy samples per state by Q, as one batched call of N*k rows.
-
-    sample(obs [M, o], z [M, d]) -> actions [M, a]; q_value(obs, action, z) -> [M].
-    obs [N, o], z [N, d] -> [N, a]: argmax_j q(s, a_j, z) over a_1..a_k ~ pi(s, z). k = 1 returns
-    the single sample without scoring it.
-    """
-    n = obs.shape[0]
-    rep_obs = obs.repeat_interleave(k, dim=0)  # N*K x o, the K copies of a state adjacent
-    rep_z = z.repeat_interleave(k, dim=0)  # N*K x d
-    candidates = sample(rep_obs, rep_z)  # N*K x a
-    if k == 1:
-        return candidates
-    q = q_value(rep_obs, candidates, rep_z).view(n, k)  # N x K
-    best = q.argmax(dim=1)  # N
-    return candidates.view(n, k, -1)[torch.arange(n, device=obs.device), best]
-
-
 # ---------------------------------------------------------------- networks
-
-
-class GaussianPolicy(nn.Module):
-    """The ``policy=gaussian`` ablation: pi(a | s, z) = N(mu, diag sigma^2) on standardised actions.
-
-    mu, log sigma = MLP([s, z]) (ReLU; log sigma clamped to [-5, 2]). Trained by the same weighted
-    regression as the diffusion policy, with the log-likelihood: -mean_b w_b log pi(a_b | s_b, z_b).
-    Same ``loss`` / ``sample`` calls as :class:`algorithms.breeze.diffusion.DiffusionPolicy`.
-    """
-
-    def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int,
-                 hidden_layers: int) -> None:
-        super().__init__()
-        self.action_dim = action_dim
-        self.net = mlp(obs_dim + z_dim, [hidden_dim] * hidden_layers, 2 * action_dim)
-
-    def _mean_log_std(self, obs: torch.Tensor, z: torch.Tensor
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = self.net(torch.cat([obs, z], dim=-1)).chunk(2, dim=-1)  # B x a each
-        return mean, log_std.clamp(-5.0, 2.0)
-
-    def loss(self, action: torch.Tensor, obs: torch.Tensor, z: torch.Tensor,
-             weights: torch.Tensor | None = None,
-             generator: torch.Generator | None = None) -> torch.Tensor:
-        mean, log_std = self._mean_log_std(obs, z)
-        log_prob = (-0.5 * ((action - mean) * torch.exp(-log_std)).pow(2) - log_std
-                    - 0.5 * math.log(2 * math.pi)).sum(-1)  # B
-        if weights is not None:
-            log_prob = log_prob * weights.detach()
-        return -log_prob.mean()
-
-    def sampling_noise(self, rows: int, generator: torch.Generator | None = None,
-                       device: torch.device | None = None,
-                       dtype: torch.dtype = torch.float32) -> torch.Tensor:
-        """The one draw of :meth:`sample`: [1, rows, a]."""
-        return torch.randn((1, rows, self.action_dim), generator=generator, device=device,
-                           dtype=dtype)
-
-    def sample(self, obs: torch.Tensor, z: torch.Tensor,
-               generator: torch.Generator | None = None,
-               bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
-        noise = self.sampling_noise(obs.shape[0], generator, obs.device, obs.dtype)
-        return self.sample_from_noise(obs, z, noise, bounds)
-
-    def sample_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
-                          bounds: tuple[torch.Tensor, torch.Tensor] | None = None
-                          ) -> torch.Tensor:
-        """mu + sigma * noise[0], clipped to ``bounds``: [B, o], [B, d], [1, B, a] -> [B, a]."""
-        mean, log_std = self._mean_log_std(obs, z)
-        action = mean + torch.exp(log_std) * noise[0]
-        if bounds is not None:
-            action = torch.maximum(torch.minimum(action, bounds[1]), bounds[0])
-        return action
-
-    def compile_networks(self) -> None:
-        self.net.compile()
 
 
 def build_forward(cfg: BreezeConfig, obs_dim: int, action_dim: int) -> nn.Module:
@@ -326,15 +96,6 @@ def build_backward(cfg: BreezeConfig, obs_dim: int) -> nn.Module:
                                       cfg.b_dropout)
     return StateEmbedding.from_layout(obs_dim, cfg.z_dim, cfg.mlp_b_hidden_dim,
                                    LAYOUTS["zero_shot_rl"])
-
-
-def build_policy(cfg: BreezeConfig, obs_dim: int, action_dim: int) -> nn.Module:
-    if cfg.policy == "gaussian":
-        return GaussianPolicy(obs_dim, action_dim, cfg.z_dim, cfg.policy_hidden_dim,
-                              cfg.gaussian_hidden_layers)
-    return DiffusionPolicy(obs_dim, action_dim, cfg.z_dim, cfg.diffusion_steps,
-                           cfg.policy_hidden_dim, cfg.policy_blocks, cfg.policy_ff_mult,
-                           cfg.policy_dropout, cfg.time_dim, cfg.time_hidden_dim)
 
 
 class BreezeModel(nn.Module):
@@ -415,39 +176,11 @@ class BreezeModel(nn.Module):
             obs, z, k)
 
     def _compiled_select(self, device: torch.device) -> Callable[..., torch.Tensor]:
-        """:meth:`select_from_noise` as one compiled graph (built on first use, per device type).
-
-        Shapes are static: a call of N states is padded with zero rows (sliced off again) to a
-        bucket that depends on the call alone, min(max(16, next power of two >= N), chunk), so
-        the shrinking batches of an evaluation whose episodes end at different steps share a
-        few graphs instead of recompiling per size (dynamo's limit is 8 per function), padding
-        never passes ``max_sample_rows``, and a resumed run pads as an uninterrupted one.
-        CUDA: ``mode="reduce-overhead"`` records the K x T denoising passes and the scoring as a
-        CUDA graph, one launch per call; its outputs live in the graph's memory until the next
-        call, so they are cloned. CPU: inductor's fused kernels.
-        """
-        compiled = self._compiled.get(device.type)
-        if compiled is None:
-            cuda = device.type == "cuda"
-            graph = torch.compile(self.select_from_noise, fullgraph=True, dynamic=False,
-                                  mode="reduce-overhead" if cuda else None)
-
-            def compiled(obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
-                         k: int, chunk: int) -> torch.Tensor:
-                n = obs.shape[0]
-                rows = min(max(MIN_PADDED_STATES, 1 << (n - 1).bit_length()), chunk)  # >= n
-                if rows > n:  # zero states, z's and draws; their actions are discarded
-                    obs = torch.cat([obs, obs.new_zeros(rows - n, obs.shape[1])])
-                    z = torch.cat([z, z.new_zeros(rows - n, z.shape[1])])
-                    noise = torch.cat([noise, noise.new_zeros(
-                        noise.shape[0], (rows - n) * k, noise.shape[2])], dim=1)
-                if not cuda:
-                    return graph(obs, z, noise, k)[:n]
-                torch.compiler.cudagraph_mark_step_begin()
-                return graph(obs, z, noise, k)[:n].clone()
-
-            self._compiled[device.type] = compiled
-        return compiled
+        """:meth:`select_from_noise` as one compiled graph, built on first use per device type
+        (``sampling.compiled_select``: static shapes by padding)."""
+        if device.type not in self._compiled:
+            self._compiled[device.type] = compiled_select(self.select_from_noise, device)
+        return self._compiled[device.type]
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, z: torch.Tensor,
@@ -500,11 +233,7 @@ class BreezeAgent(Agent):
             model = BreezeModel(cfg, obs_dim, action_dim)
             value_net = orthogonal_init_(mlp(obs_dim + cfg.z_dim, list(cfg.v_hidden_dims), 1,
                                              layernorm_tanh_first=True))
-            if cuda:
-                torch.cuda.default_generators[self._cuda_index()].manual_seed(seed + 2_000_003)
-            else:
-                torch.default_generator.manual_seed(seed + 2_000_003)
-            self._dropout_state = self._global_rng_state()
+            self._dropout = DropoutStream.seeded(self.device, seed + 2_000_003)
         self.model = model.to(self.device)
         self.value_net = value_net.to(self.device).eval()
         self.online_policy = copy.deepcopy(self.model.policy)  # trained; model.policy is its EMA
@@ -542,31 +271,6 @@ class BreezeAgent(Agent):
         self.online_policy.compile_networks()
 
     # ------------------------------------------------------------ RNG and train/eval modes
-
-    def _cuda_index(self) -> int:
-        return self.device.index if self.device.index is not None else torch.cuda.current_device()
-
-    def _global_rng_state(self) -> torch.Tensor:
-        if self.device.type == "cuda":
-            return torch.cuda.get_rng_state(self.device)
-        return torch.get_rng_state()
-
-    def _set_global_rng_state(self, state: torch.Tensor) -> None:
-        if self.device.type == "cuda":
-            torch.cuda.set_rng_state(state, self.device)
-        else:
-            torch.set_rng_state(state)
-
-    @contextmanager
-    def _dropout_rng(self) -> Iterator[None]:
-        """Run with this agent's own global-RNG state (what dropout draws from), then restore."""
-        caller = self._global_rng_state()
-        self._set_global_rng_state(self._dropout_state)
-        try:
-            yield
-        finally:
-            self._dropout_state = self._global_rng_state()
-            self._set_global_rng_state(caller)
 
     def _trained(self) -> list[nn.Module]:
         return [self.model.forward_net, self.model.backward_net, self.value_net,
@@ -731,7 +435,7 @@ class BreezeAgent(Agent):
 
         Metrics are detached 0-dim tensors; no host syncs.
         """
-        with self._dropout_rng(), self._training_mode():
+        with self._dropout.swapped_in(), self._training_mode():
             metrics = self._update(batch)
         return {key: value.detach() for key, value in metrics.items()}
 
@@ -789,13 +493,13 @@ class BreezeAgent(Agent):
         scheduler = None if self.fb_scheduler is None else self.fb_scheduler.state_dict()
         return {**super().state_dict(), "fb_scheduler": scheduler,
                 "act_generator": self.act_generator.get_state(),
-                "dropout_rng": self._dropout_state.clone()}
+                "dropout_rng": self._dropout.state.clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         if self.fb_scheduler is not None:
             self.fb_scheduler.load_state_dict(state["fb_scheduler"])
         restore_generator(self.act_generator, state["act_generator"])
-        dropout = matching_rng_state(state["dropout_rng"], self._dropout_state)
+        dropout = matching_rng_state(state["dropout_rng"], self._dropout.state)
         if dropout is not None:
-            self._dropout_state = dropout
+            self._dropout.state = dropout
