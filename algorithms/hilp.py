@@ -99,7 +99,7 @@ class HILPFeatures(nn.Module):
     """The two phi nets and the running mean of phi_1; forward gives the centred features.
 
     phi_k: Linear(o, h)-LayerNorm-Tanh-Linear(h, h)-ReLU-Linear(h, d), no normalisation.
-    forward: obs [B, o] -> phi_1(s) - running mean [B, d].
+    forward: obs [N, o] -> phi_1(s) - running mean [N, d].
     """
 
     def __init__(self, obs_dim: int, z_dim: int, hidden_dim: int) -> None:

@@ -126,7 +126,7 @@ class SFConfig(MethodConfig):
 class SFModel(nn.Module):
     """Inference-only SF model: ``features`` phi, ``successor_net`` psi, ``actor`` pi.
 
-    Subclasses set ``self.features`` (obs [B, o] -> cumulant features [B, d]) after calling
+    Subclasses set ``self.features`` (obs [N, o] -> cumulant features [N, d]) after calling
     ``super().__init__``.
     """
 

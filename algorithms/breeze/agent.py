@@ -128,7 +128,7 @@ class BreezeModel(nn.Module):
         return (action - self.action_shift) / self.action_scale
 
     def denormalize_action(self, action: torch.Tensor) -> torch.Tensor:
-        """Standardised [B, a] -> environment actions [B, a] clipped to [-1, 1]."""
+        """Standardised [N, a] -> environment actions [N, a] clipped to [-1, 1]."""
         return (action * self.action_scale + self.action_shift).clamp(-1.0, 1.0)
 
     def action_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:

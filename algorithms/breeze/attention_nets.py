@@ -12,7 +12,8 @@ they are not stored), and attention-probability dropout, which on a 1 x 1 softma
 whole output, becomes a per-head dropout mask on the values. In eval mode it equals
 ``nn.Transformer`` with the same weights (checked in the tests).
 
-Shape letters: B = batch, o = obs dim, a = action dim, d = z dim, e = token width.
+Shape letters: N = batch (B is the backward map), o = obs dim, a = action dim, d = z dim,
+e = token width.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class RMSNorm(nn.Module):
 
 
 class TokenMixingBlock(nn.Module):
-    """One F block on a short token sequence: x [B, L, e] -> [B, L, e].
+    """One F block on a short token sequence: x [N, L, e] -> [N, L, e].
 
     a = SelfAttention(x) (single head, softmax(q k^T / sqrt(e)) v, no output projection);
     r = a + FF(LayerNorm(a)) with FF = RMSNorm-Linear(e, ff)-GELU-Dropout-Linear(ff, e)-Dropout;
@@ -66,7 +67,7 @@ class TokenMixingBlock(nn.Module):
             self.qkv.bias.zero_()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        q, k, v = self.qkv(x).chunk(3, dim=-1)  # B x L x e each
+        q, k, v = self.qkv(x).chunk(3, dim=-1)  # N x L x e each
         attended = functional.scaled_dot_product_attention(q, k, v)  # scale 1/sqrt(e)
         return self.norm(self.dropout(attended + self.ff(self.ff_norm(attended))))
 
@@ -79,7 +80,7 @@ class AttentionForwardNet(nn.Module):
     [phi(s, z), phi(s, a)] -> ``blocks`` x :class:`TokenMixingBlock` -> flatten (2e) -> heads
     Linear(2e, head_hidden)-Linear(head_hidden, d) (no activation between, as the official code),
     evaluated as one :class:`EnsembleMLP`. Orthogonal init, zero biases.
-    forward: obs [B, o], action [B, a], z [B, d] -> [n_heads, B, d].
+    forward: obs [N, o], action [N, a], z [N, d] -> [n_heads, N, d].
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int,
@@ -101,10 +102,10 @@ class AttentionForwardNet(nn.Module):
             block.reset_qkv_orthogonal_()
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        h_sz = self.obs_z_embed(torch.cat([obs, z], dim=-1))  # B x e
-        h_sa = self.obs_action_embed(torch.cat([obs, action], dim=-1))  # B x e
-        tokens = self.blocks(torch.stack([h_sz, h_sa], dim=1))  # B x 2 x e
-        return self.heads(tokens.flatten(1))  # n_heads x B x d
+        h_sz = self.obs_z_embed(torch.cat([obs, z], dim=-1))  # N x e
+        h_sa = self.obs_action_embed(torch.cat([obs, action], dim=-1))  # N x e
+        tokens = self.blocks(torch.stack([h_sz, h_sa], dim=1))  # N x 2 x e
+        return self.heads(tokens.flatten(1))  # n_heads x N x d
 
 
 class SingleTokenAttention(nn.Module):
@@ -134,7 +135,7 @@ class SingleTokenAttention(nn.Module):
             self.value.bias.zero_()
 
     def forward(self, kv: torch.Tensor, batch: int | None = None) -> torch.Tensor:
-        """``kv`` [B, e] -> [B, e]; ``batch``: expand a [1, e] input to B rows before dropout."""
+        """``kv`` [N, e] -> [N, e]; ``batch``: expand a [1, e] input to N rows before dropout."""
         v = self.value(kv)
         if batch is not None:
             v = v.expand(batch, -1)
@@ -184,7 +185,7 @@ class DecoderLayer(nn.Module):
     def forward(self, t: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         n = memory.shape[0]
         batch = n if t.shape[0] != n else None
-        sa = self.self_attn(t, batch)  # B x e
+        sa = self.self_attn(t, batch)  # N x e
         t = self.norm1(t + self.drop1(sa))  # broadcasts a [1, e] query
         t = self.norm2(t + self.drop2(self.cross_attn(memory)))
         return self.norm3(t + self.drop3(self.ff(t)))
@@ -201,7 +202,7 @@ class TransformerBackwardNet(nn.Module):
     not stored). Linear layers (attention output projections included): orthogonal,
     zero bias, as the official code's weight init; the value projections keep
     nn.MultiheadAttention's xavier init (a Parameter there, which that weight init skips).
-    forward: obs [B, o] -> [B, d].
+    forward: obs [N, o] -> [N, d].
     """
 
     def __init__(self, obs_dim: int, z_dim: int, d_model: int = 256, heads: int = 8,
@@ -225,12 +226,12 @@ class TransformerBackwardNet(nn.Module):
                 m.reset_value_()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        memory = self.input_proj(obs)  # B x e
+        memory = self.input_proj(obs)  # N x e
         for layer in self.encoder:
             memory = layer(memory)
         memory = self.encoder_norm(memory)
         t = self.query + functional.gelu(self.query_position_bias)  # 1 x e
         for layer in self.decoder:
             t = layer(t, memory)
-        out = self.output_proj(self.decoder_norm(t))  # B x d
+        out = self.output_proj(self.decoder_norm(t))  # N x d
         return sqrt_d_normalize(out) if self.normalize else out

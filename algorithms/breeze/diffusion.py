@@ -14,7 +14,7 @@ extracts a policy by advantage-weighted regression on a diffusion model:
 Every random draw takes an explicit ``torch.Generator`` (``None``: the global RNG), so training and
 acting are reproducible. Dropout layers draw from the global RNG (see
 ``algorithms/breeze/agent.py`` for how an agent keeps that reproducible). Shape letters:
-B = batch, o = obs dim, a = action dim, d = z dim, h = hidden width, T = diffusion steps.
+N = batch, o = obs dim, a = action dim, d = z dim, h = hidden width, T = diffusion steps.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def vp_beta_schedule(steps: int, beta_min: float = VP_BETA_MIN,
 
 
 class LearnedTimeEmbedding(nn.Module):
-    """Learned Fourier features of the step index: t [B] -> [B, dim] = [cos 2pi t w, sin 2pi t w].
+    """Learned Fourier features of the step index: t [N] -> [N, dim] = [cos 2pi t w, sin 2pi t w].
 
     The dim/2 frequencies w are parameters, initialised N(0, 0.2^2) (IDQL's learned embedding).
     """
@@ -57,15 +57,15 @@ class LearnedTimeEmbedding(nn.Module):
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
         angle = 2 * math.pi * t.to(self.frequencies.dtype).unsqueeze(-1) * self.frequencies
-        return torch.cat([angle.cos(), angle.sin()], dim=-1)  # B x dim
+        return torch.cat([angle.cos(), angle.sin()], dim=-1)  # N x dim
 
 
 class FiLMResidualBlock(nn.Module):
     """x + Linear(FiLM_z(Mish(Linear(LayerNorm(Dropout(x)))))), widths h -> h*mult -> h.
 
     FiLM: u -> gamma(z) * u + beta(z) on the inner features; gamma and beta come from the caller
-    (one projection of z for all blocks, see :class:`NoisePredictor`). forward: x [B, h],
-    gamma [B, h*mult], beta [B, h*mult] -> [B, h].
+    (one projection of z for all blocks, see :class:`NoisePredictor`). forward: x [N, h],
+    gamma [N, h*mult], beta [N, h*mult] -> [N, h].
     """
 
     def __init__(self, hidden_dim: int, mult: int, dropout: float) -> None:
@@ -76,7 +76,7 @@ class FiLMResidualBlock(nn.Module):
         self.contract = nn.Linear(hidden_dim * mult, hidden_dim)
 
     def forward(self, x: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
-        u = functional.mish(self.expand(self.norm(self.dropout(x))))  # B x h*mult
+        u = functional.mish(self.expand(self.norm(self.dropout(x))))  # N x h*mult
         return x + self.contract(gamma * u + beta)
 
 
@@ -92,7 +92,7 @@ class NoisePredictor(nn.Module):
     The input layer is stored as three column blocks (time, action, state) so that a sampler can
     compute the state and z terms once (:meth:`condition`) and reuse them over the T denoising
     steps; it is the same function (and the same default init) as one Linear on the concatenation.
-    forward: a_t [B, a], t [B] int, obs [B, o], z [B, d] -> eps_hat [B, a].
+    forward: a_t [N, a], t [N] int, obs [N, o], z [N, d] -> eps_hat [N, a].
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int = 1024,
@@ -123,18 +123,18 @@ class NoisePredictor(nn.Module):
             self.in_time.bias.uniform_(-bound, bound)
 
     def time_features(self, t: torch.Tensor) -> torch.Tensor:
-        """tau(t): step indices [B] -> [B, th]."""
+        """tau(t): step indices [N] -> [N, th]."""
         return self.time_mlp(self.time_embed(t))
 
     def condition(self, obs: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The step-independent terms: (state part of the input layer [B, h], FiLM [B, 2*n*h*m])."""
+        """The step-independent terms: (state part of the input layer [N, h], FiLM [N, 2*n*h*m])."""
         return self.in_obs(obs), self.film(z)
 
     def denoise(self, noisy_action: torch.Tensor, time_feat: torch.Tensor,
                 cond: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        """eps_hat from a_t [B, a], tau(t) [B or 1, th] and :meth:`condition`'s output -> [B, a]."""
+        """eps_hat from a_t [N, a], tau(t) [B or 1, th] and :meth:`condition`'s output -> [N, a]."""
         obs_part, film = cond
-        x = self.in_time(time_feat) + self.in_action(noisy_action) + obs_part  # B x h
+        x = self.in_time(time_feat) + self.in_action(noisy_action) + obs_part  # N x h
         gammas_betas = film.view(film.shape[0], 2 * self.blocks_n, self.inner)
         for i, block in enumerate(self.blocks):
             x = block(x, gammas_betas[:, 2 * i], gammas_betas[:, 2 * i + 1])
@@ -173,14 +173,14 @@ class DiffusionPolicy(nn.Module):
              generator: torch.Generator | None = None) -> torch.Tensor:
         """Weighted denoising loss mean_b w_b ||eps_theta(a_t, t, s, z) - eps||^2 -> scalar.
 
-        action [B, a] (the regression target a_0), obs [B, o], z [B, d], weights [B] (treated as
+        action [N, a] (the regression target a_0), obs [N, o], z [N, d], weights [N] (treated as
         constants; ``None``: all ones). t ~ U{0..T-1} and eps ~ N(0, I) per row, from
         ``generator``.
         """
         n, device = action.shape[0], action.device
         t = torch.randint(0, self.steps, (n,), generator=generator, device=device)
         noise = torch.randn(action.shape, generator=generator, device=device, dtype=action.dtype)
-        abar = self.alpha_bars[t].unsqueeze(-1)  # B x 1
+        abar = self.alpha_bars[t].unsqueeze(-1)  # N x 1
         noisy = abar.sqrt() * action + (1.0 - abar).sqrt() * noise
         per_row = (self.net(noisy, t, obs, z) - noise).pow(2).sum(-1)  # B
         if weights is not None:
@@ -198,7 +198,7 @@ class DiffusionPolicy(nn.Module):
     def sample(self, obs: torch.Tensor, z: torch.Tensor,
                generator: torch.Generator | None = None,
                bounds: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
-        """DDPM ancestral sampling: obs [B, o], z [B, d] -> actions [B, a].
+        """DDPM ancestral sampling: obs [N, o], z [N, d] -> actions [N, a].
 
         The draws (:meth:`sampling_noise`, from ``generator``) come first, then the deterministic
         loop :meth:`sample_from_noise`: the same numbers as drawing inside the loop, since nothing
@@ -211,7 +211,7 @@ class DiffusionPolicy(nn.Module):
     def sample_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
                           bounds: tuple[torch.Tensor, torch.Tensor] | None = None
                           ) -> torch.Tensor:
-        """The sampling loop given its draws: obs [B, o], z [B, d], noise [T, B, a] -> [B, a].
+        """The sampling loop given its draws: obs [N, o], z [N, d], noise [T, N, a] -> [N, a].
 
         a <- noise[0] (a_T); for i = T-1..0:
         a <- (a - beta_i / sqrt(1 - abar_i) eps_hat) / sqrt(alpha_i) [+ sqrt(beta_i) noise, i > 0]

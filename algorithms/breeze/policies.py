@@ -33,7 +33,7 @@ class GaussianPolicy(nn.Module):
 
     def _mean_log_std(self, obs: torch.Tensor, z: torch.Tensor
                       ) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = self.net(torch.cat([obs, z], dim=-1)).chunk(2, dim=-1)  # B x a each
+        mean, log_std = self.net(torch.cat([obs, z], dim=-1)).chunk(2, dim=-1)  # N x a each
         return mean, log_std.clamp(-5.0, 2.0)
 
     def loss(self, action: torch.Tensor, obs: torch.Tensor, z: torch.Tensor,
@@ -62,7 +62,7 @@ class GaussianPolicy(nn.Module):
     def sample_from_noise(self, obs: torch.Tensor, z: torch.Tensor, noise: torch.Tensor,
                           bounds: tuple[torch.Tensor, torch.Tensor] | None = None
                           ) -> torch.Tensor:
-        """mu + sigma * noise[0], clipped to ``bounds``: [B, o], [B, d], [1, B, a] -> [B, a]."""
+        """mu + sigma * noise[0], clipped to ``bounds``: [N, o], [N, d], [1, N, a] -> [N, a]."""
         mean, log_std = self._mean_log_std(obs, z)
         action = mean + torch.exp(log_std) * noise[0]
         if bounds is not None:

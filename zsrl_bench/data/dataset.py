@@ -260,7 +260,7 @@ class OfflineDataset:
         return self.actions.shape[1]
 
     def batch_at(self, transitions: torch.Tensor) -> Batch:
-        """The batch of transition indices [B] (indices into ``rows``)."""
+        """The batch of transition indices [N] (indices into ``rows``)."""
         row = self.rows[transitions]
         return Batch(obs=self.observations[row - 1], action=self.actions[row],
                      next_obs=self.observations[row], next_action=self.actions[row + 1],

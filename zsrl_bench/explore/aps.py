@@ -48,7 +48,7 @@ class APSConfig(DDPGConfig):
 
 
 class StateFeatures(nn.Module):
-    """phi(s): [B, o] -> [B, sf_dim] (unnormalised; the losses normalise it)."""
+    """phi(s): [N, o] -> [N, sf_dim] (unnormalised; the losses normalise it)."""
 
     def __init__(self, obs_dim: int, sf_dim: int, hidden_dim: int):
         super().__init__()
@@ -60,7 +60,7 @@ class StateFeatures(nn.Module):
 
 
 def sf_reward(rep: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
-    """w . normalize(phi): [B, d], [B, d] -> [B, 1]."""
+    """w . normalize(phi): [N, d], [N, d] -> [N, 1]."""
     return (F.normalize(rep, dim=-1) * task).sum(dim=-1, keepdim=True)
 
 
@@ -93,14 +93,14 @@ class APSAgent(ExplorationAgent):
         self.knn_rms = RunningMeanStd(device=self.device)
 
     def q_value(self, critic_out: torch.Tensor, meta: torch.Tensor) -> torch.Tensor:
-        return (critic_out * meta).sum(dim=-1, keepdim=True)  # 2 x B x 1
+        return (critic_out * meta).sum(dim=-1, keepdim=True)  # 2 x N x 1
 
     def reward_terms(self, next_obs: torch.Tensor, task: torch.Tensor
                      ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(entropy reward [B, 1], successor-feature reward [B, 1]); updates the running mean."""
+        """(entropy reward [N, 1], successor-feature reward [N, 1]); updates the running mean."""
         cfg = self.cfg
         with torch.no_grad():
-            rep = self.features(next_obs)  # B x sf_dim
+            rep = self.features(next_obs)  # N x sf_dim
             entropy = particle_entropy_reward(rep, cfg.knn_k, self.knn_rms if cfg.knn_rms else None,
                                               cfg.knn_avg, cfg.knn_clip)
             return entropy, sf_reward(rep, task)

@@ -10,7 +10,7 @@
   the DDPG update on an intrinsic reward that a subclass computes, per-row meta (skills), and
   ``state_dict``/``load_state_dict`` for checkpoints.
 
-Shape letters: B = batch, o = observation dim, a = action dim, m = meta (skill/task) dim,
+Shape letters: N = batch, o = observation dim, a = action dim, m = meta (skill/task) dim,
 c = critic output dim (1, or APS's successor-feature dim), L = rows of one episode (T + 1).
 """
 
@@ -74,7 +74,7 @@ TINY: dict[str, Any] = {"hidden_dim": 32, "batch_size": 32, "num_seed_frames": 6
 class Actor(nn.Module):
     """Deterministic actor: Linear(o+m, h)-LayerNorm-Tanh-Linear(h, h)-ReLU-Linear(h, a)-tanh.
 
-    forward: [B, o+m] -> mean action [B, a] in (-1, 1).
+    forward: [N, o+m] -> mean action [N, a] in (-1, 1).
     """
 
     def __init__(self, in_dim: int, action_dim: int, hidden_dim: int):
@@ -91,7 +91,7 @@ class Actor(nn.Module):
 class Critic(nn.Module):
     """Double critic: trunk Linear(o+m+a, h)-LayerNorm-Tanh; heads Linear(h, h)-ReLU-Linear(h, c).
 
-    forward: obs [B, o+m], action [B, a] -> [2, B, c].
+    forward: obs [N, o+m], action [N, a] -> [2, N, c].
     """
 
     def __init__(self, in_dim: int, action_dim: int, hidden_dim: int, out_dim: int = 1):
@@ -107,9 +107,9 @@ class Critic(nn.Module):
 
 @dataclass
 class ReplayBatch:
-    """n-step samples: obs [B, o], action [B, a], next_obs [B, o] (n steps later), discount
-    [B, 1] (gamma^n: DMC episodes never terminate), meta [B, m] (the meta that chose ``action``;
-    [B, 0] without one)."""
+    """n-step samples: obs [N, o], action [N, a], next_obs [N, o] (n steps later), discount
+    [N, 1] (gamma^n: DMC episodes never terminate), meta [N, m] (the meta that chose ``action``;
+    [N, 0] without one)."""
 
     obs: torch.Tensor
     action: torch.Tensor
@@ -275,11 +275,11 @@ class ExplorationAgent(CollectionPolicy):
         """Create the intrinsic-reward modules (``add_module``); runs under the init seed."""
 
     def intrinsic_reward(self, batch: ReplayBatch) -> torch.Tensor:
-        """Train the intrinsic module on ``batch`` and return its reward [B, 1] (no grad)."""
+        """Train the intrinsic module on ``batch`` and return its reward [N, 1] (no grad)."""
         raise NotImplementedError
 
     def q_value(self, critic_out: torch.Tensor, meta: torch.Tensor) -> torch.Tensor:
-        """[2, B, c] critic outputs -> [2, B, 1] Q values."""
+        """[2, N, c] critic outputs -> [2, N, 1] Q values."""
         return critic_out
 
     def after_update(self) -> None:
@@ -371,15 +371,15 @@ class ExplorationAgent(CollectionPolicy):
     def update(self) -> None:
         cfg = self.cfg
         batch = self.replay.sample(cfg.batch_size, self.rng, cfg.discount, self.device)
-        reward = self.intrinsic_reward(batch)  # B x 1
+        reward = self.intrinsic_reward(batch)  # N x 1
         obs = self._with_meta(batch.obs, batch.meta)
         next_obs = self._with_meta(batch.next_obs, batch.meta)
         with torch.no_grad():
             next_action = clipped_gaussian_sample(self.actor(next_obs), cfg.stddev,
                                                   cfg.stddev_clip, self.generator)
             target_q = self.q_value(self.critic_target(next_obs, next_action), batch.meta)
-            target = reward + batch.discount * target_q.min(dim=0).values  # B x 1
-        q = self.q_value(self.critic(obs, batch.action), batch.meta)  # 2 x B x 1
+            target = reward + batch.discount * target_q.min(dim=0).values  # N x 1
+        q = self.q_value(self.critic(obs, batch.action), batch.meta)  # 2 x N x 1
         critic_loss = (q - target).square().mean(dim=(1, 2)).sum()  # mse(Q1) + mse(Q2)
         self.optimizers["critic"].zero_grad(set_to_none=True)
         critic_loss.backward()

@@ -44,7 +44,7 @@ class DIAYNConfig(DDPGConfig):
 
 
 class Discriminator(nn.Module):
-    """Skill logits of a state: [B, o] -> [B, skill_dim]."""
+    """Skill logits of a state: [N, o] -> [N, skill_dim]."""
 
     def __init__(self, obs_dim: int, skill_dim: int, hidden_dim: int):
         super().__init__()
@@ -56,14 +56,14 @@ class Discriminator(nn.Module):
 
 
 def discriminator_loss(logits: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
-    """Cross-entropy of one-hot skills [B, K] under logits [B, K] (scalar)."""
+    """Cross-entropy of one-hot skills [N, K] under logits [N, K] (scalar)."""
     return F.cross_entropy(logits, skill.argmax(dim=-1))
 
 
 def diayn_reward(logits: torch.Tensor, skill: torch.Tensor) -> torch.Tensor:
-    """log q(z | s) - log(1 / K) for one-hot skills: [B, K], [B, K] -> [B, 1]."""
+    """log q(z | s) - log(1 / K) for one-hot skills: [N, K], [N, K] -> [N, 1]."""
     log_q = F.log_softmax(logits, dim=-1)
-    picked = log_q.gather(1, skill.argmax(dim=-1, keepdim=True))  # B x 1
+    picked = log_q.gather(1, skill.argmax(dim=-1, keepdim=True))  # N x 1
     return picked + math.log(skill.shape[-1])
 
 

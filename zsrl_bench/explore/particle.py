@@ -1,6 +1,6 @@
 """Particle-based (k-nearest-neighbour) entropy rewards and running statistics.
 
-Shape letters: B = batch of particles, M = bank of reference particles, d = feature dim, k = number
+Shape letters: N = batch of particles, M = bank of reference particles, d = feature dim, k = number
 of neighbours.
 
 - :func:`knn_distances`: distances of every source particle to its k nearest bank particles.
@@ -18,7 +18,7 @@ import torch
 class RunningMeanStd:
     """Running mean and (population) variance of a stream of batches, merged batch by batch.
 
-    Starts as URLB's: mean 0, variance 1, a pseudo-count of ``epsilon``. ``update(x [B, ...])``
+    Starts as URLB's: mean 0, variance 1, a pseudo-count of ``epsilon``. ``update(x [N, ...])``
     merges the batch (Chan et al.'s parallel formula) and returns (mean, var), each of x's trailing
     shape.
     """
@@ -51,23 +51,23 @@ class RunningMeanStd:
 
 
 def knn_distances(source: torch.Tensor, bank: torch.Tensor, k: int) -> torch.Tensor:
-    """Euclidean distances to the k nearest bank particles, ascending: [B, d], [M, d] -> [B, k].
+    """Euclidean distances to the k nearest bank particles, ascending: [N, d], [M, d] -> [N, k].
 
     When ``bank`` is ``source`` each particle is its own nearest neighbour (distance 0), as in
     URLB: with k = 12 the reward then sees 11 other particles.
     """
     if k > bank.shape[0]:
         raise ValueError(f"k={k} exceeds the bank's {bank.shape[0]} particles")
-    # B x M; the matmul form of cdist can leave tiny negative squares: clamp before the sqrt.
+    # N x M; the matmul form of cdist can leave tiny negative squares: clamp before the sqrt.
     squared = (source.square().sum(-1, keepdim=True) + bank.square().sum(-1)
                - 2.0 * source @ bank.T).clamp_min(0.0)
-    nearest = torch.topk(squared, k, dim=1, largest=False, sorted=True).values  # B x k
+    nearest = torch.topk(squared, k, dim=1, largest=False, sorted=True).values  # N x k
     return nearest.sqrt()
 
 
 def particle_entropy_reward(rep: torch.Tensor, k: int, rms: RunningMeanStd | None = None,
                             average: bool = True, clip: float = 0.0) -> torch.Tensor:
-    """APS's particle-based entropy reward of a batch of features: [B, d] -> [B, 1].
+    """APS's particle-based entropy reward of a batch of features: [N, d] -> [N, 1].
 
     d_j = distance to the j-th nearest neighbour within the batch (j = 1..k, the particle itself
     first). With ``average`` every d_j is divided by the running mean of all such distances
@@ -75,14 +75,14 @@ def particle_entropy_reward(rep: torch.Tensor, k: int, rms: RunningMeanStd | Non
     otherwise only the k-th distance is used. The reward is log(1 + that value), so it grows with
     the distance to the neighbours: a particle in an empty region earns more.
     """
-    dist = knn_distances(rep, rep, k)  # B x k
+    dist = knn_distances(rep, rep, k)  # N x k
     if not average:
-        dist = dist[:, -1:]  # B x 1
+        dist = dist[:, -1:]  # N x 1
     flat = dist.reshape(-1, 1)
     if rms is not None:
         mean, _ = rms.update(flat)
         flat = flat / mean
     if clip >= 0.0:
         flat = (flat - clip).clamp_min(0.0)
-    reward = flat.reshape(dist.shape).mean(dim=1, keepdim=True)  # B x 1
+    reward = flat.reshape(dist.shape).mean(dim=1, keepdim=True)  # N x 1
     return torch.log1p(reward)

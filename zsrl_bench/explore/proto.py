@@ -54,12 +54,12 @@ class ProtoConfig(DDPGConfig):
 
 
 def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
-    """Balanced soft assignment of B samples to P prototypes: scores [B, P] -> [B, P].
+    """Balanced soft assignment of B samples to P prototypes: scores [N, P] -> [N, P].
 
     Q = exp(scores) normalised to total mass 1, then alternately scaled so every prototype holds
     mass 1/P and every sample 1/B; the result is returned with rows summing to 1.
     """
-    q = torch.exp(scores - scores.max()).T  # P x B
+    q = torch.exp(scores - scores.max()).T  # P x N
     q = q / q.sum()
     protos, batch = q.shape
     for _ in range(iterations):
@@ -85,7 +85,7 @@ class ProtoModules(nn.Module):
         self.protos.weight.copy_(F.normalize(self.protos.weight, dim=1))
 
     def embed(self, obs: torch.Tensor, target: bool = False) -> torch.Tensor:
-        """normalize(predictor(obs)): [B, o] -> [B, pred_dim]."""
+        """normalize(predictor(obs)): [N, o] -> [N, pred_dim]."""
         predictor = self.predictor_target if target else self.predictor
         return F.normalize(predictor(obs), dim=1)
 
@@ -107,20 +107,20 @@ class ProtoAgent(ExplorationAgent):
     def proto_loss(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         cfg, m = self.cfg, self.proto
         m.normalize_protos()
-        s = F.normalize(m.projector(m.predictor(obs)), dim=1)  # B x pred
-        log_p = F.log_softmax(m.protos(s) / cfg.tau, dim=1)  # B x P
+        s = F.normalize(m.projector(m.predictor(obs)), dim=1)  # N x pred
+        log_p = F.log_softmax(m.protos(s) / cfg.tau, dim=1)  # N x P
         with torch.no_grad():
             q_t = sinkhorn_knopp(m.protos(m.embed(next_obs, target=True)) / cfg.tau,
-                                 cfg.sinkhorn_iterations)  # B x P
+                                 cfg.sinkhorn_iterations)  # N x P
         return -(q_t * log_p).sum(dim=1).mean()
 
     @torch.no_grad()
     def queue_reward(self, next_obs: torch.Tensor) -> torch.Tensor:
-        """Enqueue one candidate per prototype, then the topk-th queue distance [B, 1]."""
+        """Enqueue one candidate per prototype, then the topk-th queue distance [N, 1]."""
         cfg, m = self.cfg, self.proto
         m.normalize_protos()
-        z = m.embed(next_obs)  # B x pred
-        prob = F.softmax(m.protos(z).T, dim=1)  # P x B: each prototype's choice over the batch
+        z = m.embed(next_obs)  # N x pred
+        prob = F.softmax(m.protos(z).T, dim=1)  # P x N: each prototype's choice over the batch
         candidates = torch.multinomial(prob, 1, generator=self.generator)[:, 0]  # P
         ptr = self.queue_ptr
         chosen = z[candidates][: cfg.queue_size - ptr]  # URLB's slice stops at the queue end

@@ -43,7 +43,7 @@ class RNDConfig(DDPGConfig):
 class RNDModule(nn.Module):
     """Prediction error of a trained predictor against a frozen random target.
 
-    forward: obs [B, o] -> squared error averaged over the r outputs [B, 1].
+    forward: obs [N, o] -> squared error averaged over the r outputs [N, 1].
     """
 
     def __init__(self, obs_dim: int, hidden_dim: int, rep_dim: int, obs_clip: float = 5.0):
@@ -58,12 +58,12 @@ class RNDModule(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = self.normalize(obs).clamp(-self.obs_clip, self.obs_clip)
         with torch.no_grad():
-            target = self.target(x)  # B x r
+            target = self.target(x)  # N x r
         return (self.predictor(x) - target).square().mean(dim=-1, keepdim=True)
 
     @torch.no_grad()
     def error(self, obs: torch.Tensor) -> torch.Tensor:
-        """Prediction error [B, 1] with the running observation statistics (no state change)."""
+        """Prediction error [N, 1] with the running observation statistics (no state change)."""
         was_training = self.training
         self.eval()
         try:
@@ -89,7 +89,7 @@ class RNDAgent(ExplorationAgent):
         loss.backward()
         self.optimizers["rnd"].step()
         with torch.no_grad():
-            error = self.rnd(batch.obs)  # B x 1
+            error = self.rnd(batch.obs)  # N x 1
             _, var = self.error_rms.update(error)
             return self.cfg.rnd_scale * error / (var.sqrt() + 1e-8)
 

@@ -1,6 +1,6 @@
 """The FB-shaped networks: F(s, a, z), a state embedding (B(s), SF-LAP's phi(s)), the actor.
 
-Shape letters: B = batch, o = observation dim, a = action dim, d = z dim.
+Shape letters: N = batch (B is the backward map), o = observation dim, a = action dim, d = z dim.
 
 What each method takes from here:
 - FB / VCFB / MCFB: :class:`ForwardNet` F(s, a, z), :class:`StateEmbedding` B(s), :class:`ActorNet`
@@ -84,7 +84,7 @@ class ForwardNet(nn.Module):
     concatenation feeds the heads, one :class:`EnsembleMLP`
     [Linear(2*embed, hidden)-ReLU] x ``layout.forward_head_hidden_layers``-Linear(hidden, d).
 
-    forward: obs [B, o], action [B, a], z [B, d] -> [n_heads, B, d].
+    forward: obs [N, o], action [N, a], z [N, d] -> [n_heads, N, d].
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int = 1024,
@@ -132,7 +132,7 @@ class StateEmbedding(nn.Module):
 
     With ``layernorm_tanh_first`` the first hidden layer is Linear-LayerNorm-Tanh (ReLU after the
     others). :meth:`from_layout` builds FB's B for a reference layout; SF-LAP's phi(s) is
-    ``StateEmbedding(o, d, 256, 3, layernorm_tanh_first=True)``. forward: obs [B, o] -> [B, d].
+    ``StateEmbedding(o, d, 256, 3, layernorm_tanh_first=True)``. forward: obs [N, o] -> [N, d].
     """
 
     def __init__(self, obs_dim: int, z_dim: int, hidden_dim: int = 256, hidden_layers: int = 3,
@@ -163,7 +163,7 @@ class ActorNet(nn.Module):
     Preprocessors phi(s) and phi(s, z) (as F's), concatenated, then a trunk of
     ``layout.actor_hidden_layers`` hidden layers of ``hidden_dim`` (the first Linear-LayerNorm-
     Tanh where the layout says so, ReLU otherwise), Linear(hidden, a) and tanh.
-    forward: obs [B, o], z [B, d] -> mean action [B, a] in (-1, 1).
+    forward: obs [N, o], z [N, d] -> mean action [N, a] in (-1, 1).
     """
 
     def __init__(self, obs_dim: int, action_dim: int, z_dim: int, hidden_dim: int = 1024,
@@ -181,13 +181,13 @@ class ActorNet(nn.Module):
         _init_(self, arch.orthogonal_init)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        h_s = self.obs_embed(obs)  # B x embed
-        h_sz = self.obs_z_embed(torch.cat([obs, z], dim=-1))  # B x embed
-        return torch.tanh(self.policy(torch.cat([h_s, h_sz], dim=-1)))  # B x a
+        h_s = self.obs_embed(obs)  # N x embed
+        h_sz = self.obs_z_embed(torch.cat([obs, z], dim=-1))  # N x embed
+        return torch.tanh(self.policy(torch.cat([h_s, h_sz], dim=-1)))  # N x a
 
     def sample(self, obs: torch.Tensor, z: torch.Tensor, std: float, clip: float,
                generator: torch.Generator | None = None) -> torch.Tensor:
-        """Noisy action (see :func:`clipped_gaussian_sample`): [B, o], [B, d] -> [B, a]."""
+        """Noisy action (see :func:`clipped_gaussian_sample`): [N, o], [N, d] -> [N, a]."""
         return clipped_gaussian_sample(self(obs, z), std, clip, generator)
 
 

@@ -1,6 +1,6 @@
 """Method-neutral network blocks: MLPs, batched ensembles, init, normalisation, parameter updates.
 
-Shape letters: B = batch, n = ensemble size, d = output (z) dim.
+Shape letters: N = batch (B is the backward map), n = ensemble size, d = output (z) dim.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from torch import nn
 def mlp(in_dim: int, hidden_dims: Sequence[int], out_dim: int, *,
         layernorm_tanh_first: bool = False, activation: type[nn.Module] = nn.ReLU,
         out_activation: bool = False) -> nn.Sequential:
-    """A plain MLP: [B, in_dim] -> [B, out_dim].
+    """A plain MLP: [N, in_dim] -> [N, out_dim].
 
     Layers: Linear(in, h0)-act, Linear(h0, h1)-act, ..., Linear(h_last, out)[-act].
 
@@ -75,8 +75,8 @@ def sqrt_d_normalize(x: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
 class EnsembleLinear(nn.Module):
     """n independent linear layers evaluated as one batched matmul.
 
-    Weight [n, in, out], bias [n, 1, out]. Input [n, B, in] (one batch per member) or [B, in]
-    (the same batch for every member) -> output [n, B, out].
+    Weight [n, in, out], bias [n, 1, out]. Input [n, N, in] (one batch per member) or [N, in]
+    (the same batch for every member) -> output [n, N, out].
     """
 
     def __init__(self, in_dim: int, out_dim: int, n: int) -> None:
@@ -104,7 +104,7 @@ class EnsembleLinear(nn.Module):
 class EnsembleMLP(nn.Module):
     """n independent MLPs built from :class:`EnsembleLinear`.
 
-    Input [B, in] (shared) or [n, B, in] -> output [n, B, out]. Layers: EnsembleLinear-act for each
+    Input [N, in] (shared) or [n, N, in] -> output [n, N, out]. Layers: EnsembleLinear-act for each
     hidden width, then EnsembleLinear(h_last, out).
     """
 
@@ -132,7 +132,7 @@ def clipped_gaussian_sample(mean: torch.Tensor, std: float, clip: float,
     """TD3-style noisy action: clamp(mean + clamp(std * eps, -clip, clip), -1 + 1e-6, 1 - 1e-6),
     eps ~ N(0, I).
 
-    mean [B, a] -> [B, a]. The outer clamp is straight-through (gradient of the identity), as the
+    mean [N, a] -> [N, a]. The outer clamp is straight-through (gradient of the identity), as the
     references' truncated normal (zero-shot-rl and controllable_agent ``utils.TruncatedNormal``)
     does, so saturated actions still pass gradients to the actor. ``generator=None`` draws from
     the global RNG of ``mean``'s device.
