@@ -90,8 +90,8 @@ def test_cell_command_reproduces_config(grid_file: Path, tmp_path: Path, data_ro
     cell = fb_cells(grid_file, tmp_path, data_root)[1]
     argv = cell.argv()
     assert "seed=1" in argv and "preset=tiny" in argv and "tasks=[stand]" in argv
+    from zsrl_bench.cli.compose import compose
     from zsrl_bench.cli.schemas import SCHEMAS, train_config
-    from zsrl_bench.core.compose import compose
 
     assert train_config(compose(SCHEMAS["train"], argv).config) == cell.config
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from zsrl_bench.cli.compose import compose
 from zsrl_bench.cli.schemas import SCHEMAS, train_config
-from zsrl_bench.core.compose import compose
 from zsrl_bench.core.config import ConfigError
 from zsrl_bench.launch.grid import cells, load_grid
 from zsrl_bench.training.config import default_run_dir

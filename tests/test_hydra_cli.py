@@ -14,8 +14,8 @@ import yaml
 
 from zsrl_bench.cli.app import COMMANDS, main
 from zsrl_bench.cli.completion import completions
+from zsrl_bench.cli.compose import compose
 from zsrl_bench.cli.schemas import SCHEMAS, train_config
-from zsrl_bench.core.compose import compose
 from zsrl_bench.core.config import option_help
 from zsrl_bench.launch.grid import cells, load_grid
 from zsrl_bench.records.runs import RunRecord

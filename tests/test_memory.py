@@ -8,10 +8,11 @@ from pathlib import Path
 import pytest
 
 from zsrl_bench import cli
-from zsrl_bench.cli.grid_commands import GridConfig, check_memory
+from zsrl_bench.cli.grid_commands import GridConfig
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch import memory
 from zsrl_bench.launch.grid import cells, load_grid
+from zsrl_bench.launch.launcher import check_memory
 
 GRID = """
 name: mem

@@ -1,6 +1,6 @@
 """The ``zsrl`` command: ``zsrl <command> [-m] [--cfg job] [--help] key=value ...``.
 
-Every command's options compose with Hydra (:mod:`zsrl_bench.core.compose`, schemas in
+Every command's options compose with Hydra (:mod:`zsrl_bench.cli.compose`, schemas in
 :mod:`zsrl_bench.cli.schemas`); ``zsrl train -m`` sweeps run through the launcher
 (:mod:`zsrl_bench.cli.sweep`).
 """
@@ -127,8 +127,8 @@ def _split_flags(name: str, rest: list[str]) -> tuple[dict[str, Any], list[str]]
 
 
 def _run_command(name: str, cmd: Command, flags: dict[str, Any], overrides: list[str]) -> int:
+    from zsrl_bench.cli.compose import compose
     from zsrl_bench.cli.schemas import SCHEMAS
-    from zsrl_bench.core.compose import compose
 
     if cmd.config_cls is _NoConfig:
         if overrides:
@@ -185,8 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     cmd = COMMANDS[name]
     try:
         if cmd.config_cls is not _NoConfig:  # a bare first word: zsrl download exorl ...
+            from zsrl_bench.cli.compose import positional_args
             from zsrl_bench.cli.schemas import SCHEMAS
-            from zsrl_bench.core.compose import positional_args
 
             rest = positional_args(SCHEMAS[name], rest)
         flags, overrides = _split_flags(name, rest)

@@ -26,8 +26,8 @@ complete -o nospace -o default -F _zsrl_complete zsrl
 
 def completions(line: str, commands: list[str]) -> list[str]:
     """Completions of the last word of ``line`` (a whole ``zsrl ...`` command line)."""
+    from zsrl_bench.cli.compose import complete, positional_args
     from zsrl_bench.cli.schemas import SCHEMAS
-    from zsrl_bench.core.compose import complete, positional_args
 
     words = line.split()[1:]  # without `zsrl`
     typing_first = not words or (len(words) == 1 and not line.endswith(" "))

@@ -1,4 +1,4 @@
-"""Every ``zsrl`` command's config schema for Hydra (see :mod:`zsrl_bench.core.compose`).
+"""Every ``zsrl`` command's config schema for Hydra (see :mod:`zsrl_bench.cli.compose`).
 
 ``zsrl train`` has the config group ``algorithm`` (one option per registered method) and the
 layer ``agent``: the chosen method's fields with its per-run rows (``for_run``) and preset
@@ -13,6 +13,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from zsrl_bench.cli.compose import Schema
 from zsrl_bench.cli.data_commands import CollectConfig, DatasetSummaryConfig, RelabelConfig
 from zsrl_bench.cli.download_command import DownloadConfig
 from zsrl_bench.cli.grid_commands import (
@@ -22,7 +23,6 @@ from zsrl_bench.cli.grid_commands import (
     StatusConfig,
     grid_layer,
 )
-from zsrl_bench.core.compose import Schema
 from zsrl_bench.core.config import option, to_dict
 from zsrl_bench.launch.grid import SlurmSpec
 from zsrl_bench.training.config import EvalConfig, TrainConfig, regime

@@ -17,15 +17,9 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from zsrl_bench.cli.grid_commands import (
-    check_cell_options,
-    check_launch_options,
-    launch_cells,
-    memory_note,
-)
+from zsrl_bench.cli.compose import Sweep, compose, expand_sweep
 from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS, TrainCommand, train_config
 from zsrl_bench.core.atomic import atomic_open
-from zsrl_bench.core.compose import Sweep, compose, expand_sweep
 from zsrl_bench.core.config import ConfigError, to_dict
 from zsrl_bench.launch.grid import (
     GRID_DIR,
@@ -35,6 +29,12 @@ from zsrl_bench.launch.grid import (
     GridSpec,
     cells,
     load_grid,
+)
+from zsrl_bench.launch.launcher import (
+    check_cell_options,
+    check_launch_options,
+    launch_cells,
+    memory_note,
 )
 from zsrl_bench.training.config import LOCATION_FIELDS, TrainConfig, default_run_dir
 
@@ -268,13 +268,13 @@ def run_sweep(args: list[str], say: Any) -> None:
     say(f"sweep: {len(all_cells)} cell(s)")
     hint = (f"`zsrl status grid={options.save_grid}` shows each error" if options.save_grid
             else "each cell's train.log (in its run directory) has the error")
-    launch_cells(spec, all_cells, options, options.results_root, hint, kind="sweep")
+    launch_cells(spec, all_cells, options, options.results_root, hint, say, kind="sweep")
 
 
 def show_sweep(args: list[str], say: Any) -> None:
     """``zsrl train -m ... --cfg job``: each job's composed config, without running."""
+    from zsrl_bench.cli.compose import Composed
     from zsrl_bench.cli.schemas import show_config
-    from zsrl_bench.core.compose import Composed
 
     sweep, commands = sweep_commands(args)
     for index, (job, cmd) in enumerate(zip(sweep.jobs, commands, strict=True)):

@@ -1,0 +1,118 @@
+"""Launching a grid's or a sweep's cells: the launch options, the checks before anything runs
+(options, each cell's method config, memory for local workers) and the choice of launcher (local
+workers or a submitit job array). The CLI's ``zsrl grid`` and ``zsrl train -m`` call this."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from zsrl_bench.core.config import check_counts, option
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.paths import results_root
+from zsrl_bench.launch.grid import Cell, GridSpec
+from zsrl_bench.launch.runner import ON_STALE, failure_advice, launch_local, launch_slurm
+
+
+@dataclass
+class LaunchOptions:
+    """How a grid's or a sweep's cells run (``zsrl grid`` and ``zsrl train -m``)."""
+
+    launcher: str = option("local", "local (worker processes here) | slurm (submitit)")
+    workers: int | None = option(None, "local parallel runs; default: one per CPU core (one per "
+                                       "GPU on cuda)")
+    dry_run: bool = option(False, "print one `zsrl train ...` line per cell and exit")
+    on_stale: str = option("refuse", "cells whose record holds another config: refuse | rerun "
+                                     "(record moved aside) | keep")
+    progress_every: float = option(30.0, "seconds between progress lines of running cells (in "
+                                         "place on a terminal); 0: none")
+
+
+def default_workers(cells: list[Cell]) -> int:
+    """One worker per CPU core, or per GPU when the cells train on CUDA."""
+    if any(str(c.config.device).startswith("cuda") for c in cells):
+        import torch
+
+        return max(1, torch.cuda.device_count())
+    return max(1, os.cpu_count() or 1)
+
+
+def check_launch_options(options: LaunchOptions) -> None:
+    check_counts(options, ("workers",))
+    if options.progress_every < 0:
+        raise UserError(f"progress_every={options.progress_every}: must be >= 0 (0: no progress)")
+    if options.launcher not in ("local", "slurm"):
+        raise UserError(f"unknown launcher {options.launcher!r}; known: local, slurm")
+    if options.on_stale not in ON_STALE:  # checked before a dry run or a Slurm submission too
+        raise UserError(f"on_stale={options.on_stale!r}; known: {', '.join(ON_STALE)}")
+
+
+def memory_note(cells: list[Cell], options: LaunchOptions) -> str:
+    """The memory estimate line of a local launch (or why there is none yet)."""
+    from zsrl_bench.launch.memory import estimate
+
+    found = estimate(cells)
+    if found is None:
+        return "memory estimate: no dataset of the grid is on disk yet"
+    return found.describe(options.workers or default_workers(cells))
+
+
+def check_memory(cells: list[Cell], options: LaunchOptions) -> None:
+    """Refuse a default worker count that the machine's memory cannot hold (an explicit
+    ``workers=N`` is the user's call)."""
+    from zsrl_bench.launch.memory import estimate
+
+    if options.workers is not None:
+        return
+    found = estimate(cells)
+    if found is None:
+        return
+    workers = default_workers(cells)
+    if found.need_gib(workers) > found.available_gib:
+        fit = found.max_workers()
+        advice = (f"pass workers={fit} (what fits)" if fit >= 1 else
+                  "free memory (not even one worker fits)")
+        raise UserError(f"{found.describe(workers)}: more than this machine holds; {advice}, or "
+                        f"workers={workers} to start them anyway")
+
+
+def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
+                 results_root_arg: str | None, errors_hint: str, say: Callable[[str], None],
+                 kind: str = "grid") -> None:
+    """Run the cells with the chosen launcher: local workers (skipping finished cells, resuming
+    unfinished ones) or one submitit job array; a failed cell fails the command. ``say``
+    prints a progress line (the CLI: stderr)."""
+    if options.launcher == "local":
+        check_memory(runnable, options)
+        codes: dict[int, int] = {}
+        counts = launch_local(runnable, options.workers or default_workers(runnable), say,
+                              options.on_stale, codes, options.progress_every,
+                              sys.stderr.isatty())
+        say(f"{kind} {spec.name}: {counts}")
+        if counts["failed"]:
+            raise UserError(f"{counts['failed']} cell(s) failed ({failure_advice(codes)}); "
+                            f"{errors_hint}")
+    else:
+        launch_slurm(spec, runnable, results_root(results_root_arg), say)
+
+
+def check_cell_options(cells: list[Cell], missing: list[str] = ()) -> None:
+    """Each cell's method options as its run will build them (unknown ``agent:`` keys, values
+    out of range), before a dry run prints or a launch starts anything: one line naming the
+    cell and the option."""
+    from zsrl_bench.agents import registry  # the plug-ins import torch
+
+    seen = set()
+    for cell in cells:
+        c = cell.config
+        key = (c.algorithm, c.domain, c.dataset, cell.regime, c.preset, repr(c.agent))
+        if c.algorithm in missing or key in seen:
+            continue
+        seen.add(key)
+        try:
+            registry.method_config(c.algorithm, c.domain, c.dataset, cell.regime, c.preset,
+                                   c.agent)
+        except UserError as err:
+            raise UserError(f"{cell.label()}: {err}") from None
