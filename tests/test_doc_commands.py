@@ -62,3 +62,18 @@ def test_benchmark_scripts_answer_help_and_refuse_bad_options_in_one_line(script
     bad = subprocess.run([sys.executable, str(script), "--no-such-option", "nope=1"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) <= 2, bad.stderr
+
+
+def test_licence_citation_and_changelog_are_in_place() -> None:
+    import tomllib
+
+    import yaml
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "MIT" and (ROOT / "LICENSE").read_text().startswith("MIT")
+    citation = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    titles = " | ".join(ref["title"] for ref in citation["references"])
+    for paper in ("Towards Robust Zero-Shot", "Low Quality Data", "Hilbert Representations",
+                  "Change the Data"):
+        assert paper in titles
+    assert "## Unreleased" in (ROOT / "CHANGELOG.md").read_text()
