@@ -9,86 +9,13 @@ from __future__ import annotations
 
 import errno
 import sys
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
-import zsrl_bench.cli.data_commands as commands
-from zsrl_bench.cli.download_command import DownloadConfig, run_download
-from zsrl_bench.cli.grid_commands import (
-    GridConfig,
-    ReportConfig,
-    StatusConfig,
-    run_grid,
-    run_report,
-    run_status,
-)
+from zsrl_bench.cli.schemas import COMMANDS, Command
 from zsrl_bench.core import signals
 from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.launch.runner import EXIT_LOCKED
 from zsrl_bench.records.lock import RunLocked
-from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_config
-
-
-@dataclass(frozen=True)
-class Command:
-    config_cls: type | None
-    run: Callable[[Any], None]
-    help: str
-
-
-@dataclass
-class _NoConfig:
-    pass
-
-
-def _list_algorithms(_: Any) -> None:
-    from zsrl_bench.agents import registry
-
-    for name in registry.names():
-        spec = registry.get(name)
-        print(f"{name:<10s} {spec.description}{' [floor: learns nothing]' if spec.floor else ''}")
-
-
-def run_train(cmd: Any) -> None:
-    """One run of ``zsrl train`` (without -m): its sweep options must stay at their defaults."""
-    from zsrl_bench.cli.schemas import SWEEP_FIELDS, TrainCommand, train_config
-
-    default = TrainCommand()
-    used = [k for k in SWEEP_FIELDS if getattr(cmd, k) != getattr(default, k)]
-    if used:
-        raise UserError(f"{used[0]}= is a sweep option: add -m (zsrl train -m ...) to run the "
-                        f"command as a sweep through the launcher")
-    cfg = train_config(cmd)
-    check_train_config(cfg)  # a bad count fails before the heavy imports
-    from zsrl_bench.training.trainer import run_train as train  # torch: only when training
-
-    train(cfg)
-
-
-def run_eval(cfg: EvalConfig) -> None:
-    from zsrl_bench.training.trainer import run_eval as evaluate
-
-    evaluate(cfg)
-
-
-COMMANDS: dict[str, Command] = {
-    "download": Command(DownloadConfig, run_download, "download ExORL zips or Minari datasets "
-                        "into the data root"),
-    "collect": Command(commands.CollectConfig, commands.run_collect,
-                       "collect episodes in the ExORL format"),
-    "relabel": Command(commands.RelabelConfig, commands.run_relabel,
-                       "write per-task reward files from stored physics"),
-    "dataset-summary": Command(commands.DatasetSummaryConfig, commands.run_dataset_summary,
-                               "coverage statistics and a figure of datasets"),
-    "train": Command(TrainConfig, run_train, "train one method offline and evaluate it zero-shot"),
-    "eval": Command(EvalConfig, run_eval, "re-evaluate a run's latest checkpoint"),
-    "grid": Command(GridConfig, run_grid, "run a grid of cells (local workers or Slurm)"),
-    "status": Command(StatusConfig, run_status, "show a grid's cells: finished/running/failed"),
-    "report": Command(ReportConfig, run_report, "build a grid's tables and figures"),
-    "algorithms": Command(_NoConfig, _list_algorithms, "list the registered algorithms"),
-}
-
 
 FLAGS = {"-m": "multirun", "--multirun": "multirun", "--cfg": "cfg", "-c": "cfg",
          "-h": "help", "--help": "help"}
@@ -128,9 +55,8 @@ def _split_flags(name: str, rest: list[str]) -> tuple[dict[str, Any], list[str]]
 
 def _run_command(name: str, cmd: Command, flags: dict[str, Any], overrides: list[str]) -> int:
     from zsrl_bench.cli.compose import compose
-    from zsrl_bench.cli.schemas import SCHEMAS
 
-    if cmd.config_cls is _NoConfig:
+    if cmd.schema is None:
         if overrides:
             raise UserError(f"zsrl {name} takes no options (got {overrides[0]!r})")
         cmd.run(None)
@@ -142,8 +68,7 @@ def _run_command(name: str, cmd: Command, flags: dict[str, Any], overrides: list
 
         (show_sweep if flags["cfg"] else run_sweep)(overrides, _say)
         return 0
-    schema = SCHEMAS[name]
-    composed = compose(schema, overrides, full_layer=bool(flags["cfg"]))
+    composed = compose(cmd.schema, overrides, full_layer=bool(flags["cfg"]))
     if flags["cfg"]:
         from zsrl_bench.cli.schemas import show_config
 
@@ -184,16 +109,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cmd = COMMANDS[name]
     try:
-        if cmd.config_cls is not _NoConfig:  # a bare first word: zsrl download exorl ...
+        if cmd.schema is not None:  # a bare first word: zsrl download exorl ...
             from zsrl_bench.cli.compose import positional_args
-            from zsrl_bench.cli.schemas import SCHEMAS
 
-            rest = positional_args(SCHEMAS[name], rest)
+            rest = positional_args(cmd.schema, rest)
         flags, overrides = _split_flags(name, rest)
         if flags["help"]:
             from zsrl_bench.cli.help import command_help
 
-            print(command_help(name, cmd.config_cls, cmd.help))
+            print(command_help(name, cmd.help))
             return 0
         with signals.handling():  # SIGTERM (Slurm's preemption) stops as Ctrl-C does
             return _run_command(name, cmd, flags, overrides)

@@ -33,7 +33,7 @@ def _lines(config_cls: type, names: list[str]) -> list[str]:
             for s, h in rows]
 
 
-def command_help(name: str, config_cls: type | None, summary: str) -> str:
+def command_help(name: str, summary: str) -> str:
     """The help page of ``zsrl <name>``."""
     from zsrl_bench.cli.schemas import SCHEMAS, SWEEP_FIELDS
 

@@ -8,24 +8,36 @@ layers the grid file's Slurm settings under ``slurm``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
 from omegaconf import OmegaConf
 
 from zsrl_bench.cli.compose import Schema
-from zsrl_bench.cli.data_commands import CollectConfig, DatasetSummaryConfig, RelabelConfig
-from zsrl_bench.cli.download_command import DownloadConfig
+from zsrl_bench.cli.data_commands import (
+    CollectConfig,
+    DatasetSummaryConfig,
+    RelabelConfig,
+    run_collect,
+    run_dataset_summary,
+    run_relabel,
+)
+from zsrl_bench.cli.download_command import DownloadConfig, run_download
 from zsrl_bench.cli.grid_commands import (
     GridConfig,
     LaunchOptions,
     ReportConfig,
     StatusConfig,
     grid_layer,
+    run_grid,
+    run_report,
+    run_status,
 )
 from zsrl_bench.core.config import option, to_dict
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch.grid import SlurmSpec
-from zsrl_bench.training.config import EvalConfig, TrainConfig, regime
+from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_config, regime
 
 
 @dataclass
@@ -70,18 +82,72 @@ def _policy_layer(first: Any) -> dict[str, Any]:
     return {"agent": to_dict(config) if config is not None else {}}
 
 
-SCHEMAS: dict[str, Schema] = {
-    "download": Schema("download", DownloadConfig, positional="source"),
-    "collect": Schema("collect", CollectConfig, layer=_policy_layer, layer_keys=("agent",)),
-    "relabel": Schema("relabel", RelabelConfig),
-    "dataset-summary": Schema("dataset-summary", DatasetSummaryConfig),
-    "train": Schema("train", TrainCommand, groups={"algorithm": TrainConfig.algorithm},
-                    options=_algorithms, layer=_agent_layer, layer_keys=("agent",)),
-    "eval": Schema("eval", EvalConfig),
-    "grid": Schema("grid", GridConfig, layer=grid_layer, layer_keys=("slurm",)),
-    "status": Schema("status", StatusConfig),
-    "report": Schema("report", ReportConfig),
+@dataclass(frozen=True)
+class Command:
+    """One ``zsrl`` command: its one-line help, what runs it, and how its options compose
+    (``schema``; None for a command without options)."""
+
+    help: str
+    run: Callable[[Any], None]
+    schema: Schema | None = None
+
+
+def _list_algorithms(_: Any) -> None:
+    from zsrl_bench.agents import registry
+
+    for name in registry.names():
+        spec = registry.get(name)
+        print(f"{name:<10s} {spec.description}{' [floor: learns nothing]' if spec.floor else ''}")
+
+
+def run_train(cmd: TrainCommand) -> None:
+    """One run of ``zsrl train`` (without -m): its sweep options must stay at their defaults."""
+    default = TrainCommand()
+    used = [k for k in SWEEP_FIELDS if getattr(cmd, k) != getattr(default, k)]
+    if used:
+        raise UserError(f"{used[0]}= is a sweep option: add -m (zsrl train -m ...) to run the "
+                        f"command as a sweep through the launcher")
+    cfg = train_config(cmd)
+    check_train_config(cfg)  # a bad count fails before the heavy imports
+    from zsrl_bench.training.trainer import run_train as train  # torch: only when training
+
+    train(cfg)
+
+
+def run_eval(cfg: EvalConfig) -> None:
+    from zsrl_bench.training.trainer import run_eval as evaluate
+
+    evaluate(cfg)
+
+
+# the one command table: name -> help, runner, option schema (the order of `zsrl --help`)
+COMMANDS: dict[str, Command] = {
+    "download": Command("download ExORL zips or Minari datasets into the data root",
+                        run_download, Schema("download", DownloadConfig, positional="source")),
+    "collect": Command("collect episodes in the ExORL format", run_collect,
+                       Schema("collect", CollectConfig, layer=_policy_layer,
+                              layer_keys=("agent",))),
+    "relabel": Command("write per-task reward files from stored physics", run_relabel,
+                       Schema("relabel", RelabelConfig)),
+    "dataset-summary": Command("coverage statistics and a figure of datasets",
+                               run_dataset_summary,
+                               Schema("dataset-summary", DatasetSummaryConfig)),
+    "train": Command("train one method offline and evaluate it zero-shot", run_train,
+                     Schema("train", TrainCommand, groups={"algorithm": TrainConfig.algorithm},
+                            options=_algorithms, layer=_agent_layer, layer_keys=("agent",))),
+    "eval": Command("re-evaluate a run's latest checkpoint", run_eval,
+                    Schema("eval", EvalConfig)),
+    "grid": Command("run a grid of cells (local workers or Slurm)", run_grid,
+                    Schema("grid", GridConfig, layer=grid_layer, layer_keys=("slurm",))),
+    "status": Command("show a grid's cells: finished/running/failed", run_status,
+                      Schema("status", StatusConfig)),
+    "report": Command("build a grid's tables and figures", run_report,
+                      Schema("report", ReportConfig)),
+    "algorithms": Command("list the registered algorithms", _list_algorithms),
 }
+# each command's option schema, by name (a view of COMMANDS, for composition and completion)
+SCHEMAS: dict[str, Schema] = {name: c.schema for name, c in COMMANDS.items()
+                              if c.schema is not None}
 
 
 def show_config(name: str, composed: Any) -> str:
