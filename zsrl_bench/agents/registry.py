@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import importlib
 import pkgutil
 from collections.abc import Callable, Mapping
@@ -107,9 +108,20 @@ def method_layers(name: str, domain: str, dataset: str, regime: str,
 
 def method_config(name: str, domain: str, dataset: str, regime: str, preset: str | None,
                   overrides: Mapping[str, Any] | None = None) -> MethodConfig:
-    """A method's config for one run: field defaults < per-run defaults < preset < overrides."""
-    layers = method_layers(name, domain, dataset, regime, preset)
-    config = build(get(name).config_cls, *layers, dict(overrides or {}),
-                   context=f"agent override for {name}")
-    check_ranges(config)  # e.g. agent.z_dim=0 or agent.gamma=2: one line, before any network
-    return config
+    """A method's config for one run: field defaults < per-run defaults < preset < overrides.
+
+    Resolved once per distinct request in a process (the CLI's layer, the trainer and the run's
+    identity ask for the same ones); each call gets its own copy."""
+    config_cls = get(name).config_cls  # in the key: a name registered anew is another method
+    key = (config_cls, domain, dataset, regime, preset,
+           repr(sorted(dict(overrides or {}).items())))
+    if key not in _RESOLVED:
+        layers = method_layers(name, domain, dataset, regime, preset)
+        config = build(config_cls, *layers, dict(overrides or {}),
+                       context=f"agent override for {name}")
+        check_ranges(config)  # e.g. agent.z_dim=0 or agent.gamma=2: one line, before any network
+        _RESOLVED[key] = config
+    return copy.deepcopy(_RESOLVED[key])
+
+
+_RESOLVED: dict[tuple[Any, ...], MethodConfig] = {}  # method_config's resolved configs
