@@ -105,17 +105,28 @@ def _state(pid: int) -> str:
         return "zombie"
 
 
-@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_stops_the_grid_at_once(tmp_path: Path, collected_root: Path, signum: int,
-                                         code: int) -> None:
+SWEEP = ["train", "-m", "algorithm=fb", "domain=walker", "dataset=random", "source=local",
+         "seed=0,1", "steps=100000", "eval_every=50000", "checkpoint_every=20", "log_every=20",
+         "preset=tiny", "reward_set_size=200", "tasks=[stand]", "eval_episodes=1"]
+
+
+@pytest.mark.parametrize(("launch", "signum", "code"), [("grid", signal.SIGINT, 130),
+                                                        ("grid", signal.SIGTERM, 143),
+                                                        ("sweep", signal.SIGTERM, 143)])
+def test_a_signal_stops_the_grid_at_once(tmp_path: Path, collected_root: Path, launch: str,
+                                         signum: int, code: int) -> None:
     """The running cell records `interrupted` at its last checkpoint, the queued one never
-    starts, the launcher says so in one line and exits 128 + signal; no process is left; a
-    rerun resumes."""
+    starts, the launcher (`zsrl grid` or `zsrl train -m`) says so in one line and exits 128 +
+    signal; no process is left; a rerun resumes."""
     grid = tmp_path / "slow.yaml"
     grid.write_text(SLOW_GRID.format(root=collected_root))
     results = tmp_path / "results"
-    args = [sys.executable, "-m", "zsrl_bench.cli", "grid", f"grid={grid}",
-            f"results_root={results}", "workers=1", "progress_every=0"]
+    command = ([f"grid={grid}"] if launch == "grid" else
+               [*SWEEP[1:], f"data_root={collected_root}", f"save_grid={grid.with_name('s.yaml')}"])
+    args = [sys.executable, "-m", "zsrl_bench.cli", "grid" if launch == "grid" else "train",
+            *command, f"results_root={results}", "workers=1", "progress_every=0"]
+    if launch == "sweep":
+        grid = grid.with_name("s.yaml")  # the sweep's own grid file, for `zsrl status`
     launcher = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
     first = results / "runs/walker/local-random/full/fb/seed_0"
     deadline = time.monotonic() + 120
