@@ -15,6 +15,9 @@ collect:
   seed: 0
   preset: cpu
 train:
+  # one reward-inference draw for every run, as when the README's demo numbers were measured
+  # (the default draws per run from the run's seed; CHANGELOG.md)
+  reward_set_seed: 0
   steps: 9000
   eval_every: 3000
   eval_episodes: 10
