@@ -278,26 +278,7 @@ def _paper_section(page: Page) -> str:
         return head + ("<p>No cell in common with the paper's reported numbers (ExORL rnd, aps, "
                        "proto, diayn on walker, quadruped, jaco).</p>")
 
-    def pair(r: Mapping[str, Any], mean: str, std: str) -> str:
-        if pd.isna(r[mean]):
-            return tables.MISSING
-        return tables._fmt(r[mean], r[std], 0)
-
-    def signed(value: Any) -> str:
-        return tables.MISSING if pd.isna(value) else f"{value:+.2f}"
-
-    rows = []
-    for r in frame.to_dict("records"):
-        like = "?" if pd.isna(r["like_for_like"]) else ("yes" if r["like_for_like"] else "no")
-        rows.append([r["regime"], tables.display(r["dataset"], "dataset"),
-                     tables.display(r["domain"], "domain"), tables.display(r["task"], "task"),
-                     tables.display_method(r["method"]), like,
-                     pair(r, "ours_mean", "ours_std"),
-                     pair(r, "ours_run_best_mean", "ours_run_best_std"),
-                     pair(r, "ours_last_mean", "ours_last_std"),
-                     pair(r, "paper_mean", "paper_std"), f"{r['diff']:+.0f}",
-                     signed(r["diff_paper_std"]), signed(r["diff_ci"]), int(r["n_seeds"]),
-                     r["reward_set"], r["reasons"]])
+    rows = [tables.comparison_row(r) for r in frame.to_dict("records")]
     counts = frame["like_for_like"].value_counts(dropna=False)
     caption = Html(
         f"<b>This run vs the paper's numbers</b>: {int(counts.get(True, 0))} rows like-for-like, "
@@ -306,10 +287,8 @@ def _paper_section(page: Page) -> str:
         "each run's own best step, as the references' loops keep it; ours (last): "
         f"{_label('last')}. ours − paper with the best rule, also in paper stds and in "
         "half-widths of our 95 % CI of the seed mean.")
-    head_row = ["Regime", "Dataset", "Domain", "Task", "Method", "like-for-like", "ours (best)",
-                "ours (run best)", "ours (last)", "paper", "ours − paper", "in paper stds",
-                "in our CIs", "seeds", "reward set", "why not like-for-like"]
-    return head + "\n" + _table("paper_comparison", caption, head_row, rows, "best last")
+    return head + "\n" + _table("paper_comparison", caption, tables.COMPARISON_HEAD, rows,
+                                "best last")
 
 
 def _csv_protocol(stem: str) -> Any:

@@ -20,6 +20,7 @@ from typing import Any
 
 import pandas as pd
 
+from analysis.scores import WHOLE
 from analysis.store import POOL_KEY, base_method
 from zsrl_bench.records.runs import reward_set_rule, with_legacy_values
 
@@ -28,7 +29,6 @@ HILP_BATCH = 512  # the paper's appendix: every baseline at batch 512
 HILP_EPISODES = {"jaco": 20_000}  # seohongpark/HILP's README commands; 5,000 elsewhere
 HILP_DEFAULT_EPISODES = 5_000
 TOP_RIGHT = "reach_top_right"
-WHOLE = "whole_performance"
 SETTING_COLUMNS = ["replicate_jaco_top_right", "replicate_unscaled_actions", "batch_size",
                    "max_episodes", "reward_set"]
 

@@ -25,7 +25,6 @@ from analysis.store import (
     RUN_KEY,
     check_poolable,
     check_unique_runs,
-    find_run_dirs,
     load_store,
     read_diagnostics,
     save_store,
@@ -84,11 +83,9 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         where = " matching the grid's cells" if cells is not None else ""
         raise UserError(f"no run directories under {root / 'runs'}{where}; train runs first "
                         f"(zsrl train ... results_root={root})")
-    aside: list[Path] = []
-    find_run_dirs(root / "runs", aside)
-    if aside:
-        log(f"skipped {len(aside)} stale record(s) moved aside (<run_dir>.stale-N): history, "
-            f"not runs")
+    if store.set_aside:
+        log(f"skipped {len(store.set_aside)} stale record(s) moved aside (<run_dir>.stale-N): "
+            f"history, not runs")
     check_unique_runs(runs)
     check_poolable({row.path: store.configs[row.run] for row in runs.itertuples()})
     found = {tuple(r) for r in runs[RUN_KEY].astype(object).itertuples(index=False)}
@@ -122,8 +119,9 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     files = list(save_store(store.returns, out / "store", runs).values())
     timings["store"] = time.perf_counter() - tick
     tick = time.perf_counter()
-    files += list(tables.write_tables(cell_table, out / "tables", methods, run_best=run_best,
-                                      settings=settings).values())
+    comparison = tables.paper_comparison(cell_table, run_best=run_best, settings=settings)
+    files += list(tables.write_tables(cell_table, out / "tables", methods,
+                                      comparison=comparison).values())
     timings["tables"] = time.perf_counter() - tick
     log(f"wrote the store and {len(files) - 3} table files")
 
@@ -183,13 +181,10 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     log(f"drew {len(drawn)} figures")
 
     report = out / "report.md"
-    text = _report_md(out, grid_name, root, runs, used, missing, cell_table, aggregates,
-                      matrices, drawn, regimes, methods, reps, curve_reps, seed, include_failed)
-    if aside:
-        text = text.replace("\n## Runs\n", f"\n## Runs\n\n{len(aside)} stale record(s) moved "
-                            f"aside (`<run_dir>.stale-N`, by `on_stale=rerun`) are history, not "
-                            f"runs: skipped.\n", 1)
-    write_text(report, text)
+    write_text(report, _report_md(out, grid_name, root, runs, used, missing, cell_table,
+                                  aggregates, matrices, drawn, regimes, methods, reps,
+                                  curve_reps, seed, include_failed, comparison,
+                                  len(store.set_aside)))
     files.append(report)
     tick = time.perf_counter()
     page = html_page.write_html(html_page.Page(
@@ -201,7 +196,7 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         max_returns={d: (max_returns or {}).get(d) or scores.max_return(d)
                      for d in tables.ordered(used["domain"].astype(str), "domain")},
         reps=reps, curve_reps=curve_reps, seed=seed,
-        comparison=tables.paper_comparison(cell_table, run_best=run_best, settings=settings)))
+        comparison=comparison))
     files.append(page)
     timings["html"] = time.perf_counter() - tick
     _remove_stale(out, files)
@@ -212,16 +207,6 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
             "cells": cell_table, "curves": curves, "aggregates": aggregates,
             "profiles": profiles, "poi": poi, "matrices": matrices, "figures": drawn,
             "missing": missing, "timings": timings}
-
-
-def _like_counts(path: Path) -> str:
-    """`` (12 like-for-like, 3 not)`` from a paper_comparison.csv ('' when absent or empty)."""
-    if not path.is_file() or path.stat().st_size == 0:
-        return ""
-    values = pd.read_csv(path)["like_for_like"].astype(str).str.lower()
-    if values.empty:
-        return ""
-    return f" ({int((values == 'true').sum())} like-for-like, {int((values == 'false').sum())} not)"
 
 
 def _remove_stale(out: Path, files: list[Path]) -> None:
@@ -236,12 +221,16 @@ def _remove_stale(out: Path, files: list[Path]) -> None:
 
 
 def _runs_section(runs: pd.DataFrame, used: pd.DataFrame, missing: list[Cell],
-                  include_failed: bool) -> list[str]:
+                  include_failed: bool, set_aside: int = 0) -> list[str]:
     """Counts per cell: finished/runs (failed), then failed, empty and missing runs."""
     counts = runs["status"].astype(str).value_counts()
-    lines = ["## Runs", "", f"{len(runs)} run director{'ies' if len(runs) != 1 else 'y'}: "
-             + ", ".join(f"{n} {s}" for s, n in counts.items())
-             + f"; {len(used)} used in the numbers below. Cells: finished/runs found.", ""]
+    lines = ["## Runs", ""]
+    if set_aside:
+        lines += [f"{set_aside} stale record(s) moved aside (`<run_dir>.stale-N`, by "
+                  f"`on_stale=rerun`) are history, not runs: skipped.", ""]
+    lines += [f"{len(runs)} run director{'ies' if len(runs) != 1 else 'y'}: "
+              + ", ".join(f"{n} {s}" for s, n in counts.items())
+              + f"; {len(used)} used in the numbers below. Cells: finished/runs found.", ""]
     frame = runs.assign(**{c: runs[c].astype(str) for c in
                            ("method", "domain", "dataset", "regime", "status")})
     for regime in tables.ordered(frame["regime"], "regime"):
@@ -329,7 +318,7 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
                aggregates: dict[str, dict[str, pd.DataFrame]],
                matrices: dict[str, dict[str, scores.Matrices]], drawn: dict[str, Any],
                regimes: list[str], methods: list[str], reps: int, curve_reps: int, seed: int,
-               include_failed: bool) -> str:
+               include_failed: bool, comparison: pd.DataFrame, set_aside: int) -> str:
     lines = [f"# Report: {grid}", "",
              f"Generated {now()} from `{root / 'runs'}` by `analysis.build_report`. Methods: "
              f"{', '.join(tables.display_method(m) for m in methods)}.", "",
@@ -342,7 +331,7 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
              "walker and quadruped, 250 jaco), IQM over runs × tasks with 95 % "
              f"stratified-bootstrap CIs ({reps} reps; profiles and probability of improvement "
              f"{curve_reps} reps; seed {seed}).", ""]
-    lines += _runs_section(runs, used, missing, include_failed)
+    lines += _runs_section(runs, used, missing, include_failed, set_aside)
     for regime in regimes:
         lines += [f"## Regime {regime}", "", "### Tables", ""]
         for kind in ("domains", "tasks"):
@@ -380,14 +369,14 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
             lines += [f"![{name}]({_rel(stem.with_suffix('.png'), out)}) "
                       f"({_links(out, stem, ('pdf',))})", ""]
     stem = out / "tables" / "paper_comparison"
-    n_common = max(sum(1 for _ in stem.with_suffix(".csv").open()) - 1, 0) \
-        if stem.with_suffix(".csv").is_file() else 0
-    like = _like_counts(stem.with_suffix(".csv"))
+    counts = comparison["like_for_like"].value_counts()
+    like = (f" ({int(counts.get(True, 0))} like-for-like, {int(counts.get(False, 0))} not)"
+            if len(comparison) else "")
     lines += ["## This run vs the paper", "",
-              f"{n_common} (regime, dataset, domain, task, method) rows in common with the "
-              f"paper's reported numbers{like}: {_links(out, stem, ('md', 'tex', 'csv'))}. Both "
-              "best rules are there: the paper's (one step per cell, by the seed mean) and each "
-              "run's own best step (the references' loops).", "",
+              f"{len(comparison)} (regime, dataset, domain, task, method) rows in common with "
+              f"the paper's reported numbers{like}: {_links(out, stem, ('md', 'tex', 'csv'))}. "
+              "Both best rules are there: the paper's (one step per cell, by the seed mean) "
+              "and each run's own best step (the references' loops).", "",
               "## Store", "",
               "- returns (one row per evaluation episode): [parquet](store/returns.parquet), "
               "[csv](store/returns.csv)", "- runs (one row per run): [csv](store/runs.csv)", ""]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Collection, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +68,7 @@ class Store:
     runs: pd.DataFrame
     returns: pd.DataFrame
     configs: dict[str, dict[str, Any]]
+    set_aside: list[Path] = field(default_factory=list)  # stale records moved aside, skipped
 
 
 def find_run_dirs(runs_root: str | os.PathLike, set_aside: list[Path] | None = None
@@ -141,17 +142,19 @@ def _run_row(path: Path, runs_root: Path, meta: dict[str, Any], train: dict[str,
             "path": str(path)}
 
 
-def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = None
+def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = None,
+              set_aside: list[Path] | None = None
               ) -> tuple[pd.DataFrame, dict[str, dict[str, Any]]]:
     """The runs table (without evals/last_eval) and {run: config.yaml} of the kept runs.
 
     ``grid_filter``: None (every run), a collection of (method, domain, dataset, regime, seed)
-    tuples, or a callable taking a runs-table row as a dict.
+    tuples, or a callable taking a runs-table row as a dict. ``set_aside``: a list that receives
+    the stale records moved aside, which are skipped (:func:`find_run_dirs`).
     """
     runs_root = Path(results_root) / "runs"
     keep = _keep(grid_filter)
     rows, configs = [], {}
-    for path in find_run_dirs(runs_root):
+    for path in find_run_dirs(runs_root, set_aside):
         config = _read_yaml(path / "config.yaml")
         row = _run_row(path, runs_root, _read_json(path / "meta.json"), config.get("train") or {})
         if keep(row):
@@ -205,14 +208,15 @@ def read_returns(runs: pd.DataFrame) -> pd.DataFrame:
 
 def load_store(results_root: str | os.PathLike, grid_filter: GridFilter | None = None) -> Store:
     """Runs, returns and configs of every (kept) run under ``<results_root>/runs/``."""
-    runs, configs = read_runs(results_root, grid_filter)
+    aside: list[Path] = []
+    runs, configs = read_runs(results_root, grid_filter, aside)
     returns = read_returns(runs)
     per_run = returns.groupby("run", observed=True)["step"].agg(["nunique", "max"])
     per_run.index = per_run.index.astype(str)
     names = runs["run"].astype(str)
     runs["evals"] = names.map(per_run["nunique"]).fillna(0).astype("int64")
     runs["last_eval"] = names.map(per_run["max"]).astype("Int64")
-    return Store(runs, returns, configs)
+    return Store(runs, returns, configs, aside)
 
 
 def collect_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = None

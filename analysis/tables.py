@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
+from analysis import like_for_like
 from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, WHOLE
 from analysis.store import base_method
 from zsrl_bench.core.atomic import write_text
@@ -324,8 +326,6 @@ def paper_comparison(cells: pd.DataFrame, paper: pd.DataFrame | None = None,
     ``like_for_like``, ``reasons`` and ``reward_set`` say whether the cell was made as the
     paper's number was.
     """
-    from analysis import like_for_like  # noqa: PLC0415 (imports the records layer)
-
     paper = paper_results() if paper is None else paper
     if "method_id" not in paper:
         paper = paper.assign(method_id=paper["method"].map(method_id))
@@ -370,11 +370,32 @@ def _signed(value: float, decimals: int) -> str:
     return MISSING if pd.isna(value) else f"{value:+.{decimals}f}"
 
 
-def _like(row: pd.Series) -> str:
+def _like(row: Mapping[str, Any]) -> str:
     value = row["like_for_like"]
     if pd.isna(value):
         return "?"
     return "yes" if value else "no"
+
+
+COMPARISON_HEAD = ["Regime", "Dataset", "Domain", "Task", "Method", "like-for-like",
+                   "ours (best)", "ours (run best)", "ours (last)", "paper", "ours − paper",
+                   "in paper stds", "in our CIs", "seeds", "reward set", "why not like-for-like"]
+
+
+def comparison_row(r: Mapping[str, Any], decimals: int = 0) -> list[str]:
+    """One ``paper_comparison`` row as the shown cells, in ``COMPARISON_HEAD`` order (the
+    Markdown table and report.html alike)."""
+
+    def pair(mean: str, std: str) -> str:
+        return MISSING if pd.isna(r[mean]) else _fmt(r[mean], r[std], decimals)
+
+    return [str(r["regime"]), display(r["dataset"], "dataset"), display(r["domain"], "domain"),
+            display(r["task"], "task"), display_method(r["method"]), _like(r),
+            pair("ours_mean", "ours_std"), pair("ours_run_best_mean", "ours_run_best_std"),
+            pair("ours_last_mean", "ours_last_std"), pair("paper_mean", "paper_std"),
+            f"{r['diff']:+.{decimals}f}", _signed(r["diff_paper_std"], 2),
+            _signed(r["diff_ci"], 2), str(int(r["n_seeds"])), str(r["reward_set"]),
+            str(r["reasons"])]
 
 
 def comparison_markdown(comparison: pd.DataFrame, decimals: int = 0) -> str:
@@ -385,26 +406,10 @@ def comparison_markdown(comparison: pd.DataFrame, decimals: int = 0) -> str:
              "also in paper stds and in half-widths of our 95 % CI of the seed mean (|x| < 1: "
              "the paper's mean lies inside). like-for-like: made as the paper's number was "
              "(docs/replication.md); where not, why.", "",
-             "| Regime | Dataset | Domain | Task | Method | like-for-like | ours (best) | "
-             "ours (run best) | ours (last) | paper | ours − paper | in paper stds | "
-             "in our CIs | seeds | reward set | why not like-for-like |",
+             "| " + " | ".join(COMPARISON_HEAD) + " |",
              "|:--|:--|:--|:--|:--|:--|--:|--:|--:|--:|--:|--:|--:|--:|:--|:--|"]
-
-    def pair(mean: str, std: str, r: pd.Series) -> str:
-        return MISSING if pd.isna(r[mean]) else _fmt(r[mean], r[std], decimals)
-
-    for _, r in comparison.iterrows():
-        lines.append(
-            f"| {r['regime']} | {display(r['dataset'], 'dataset')} | "
-            f"{display(r['domain'], 'domain')} | {display(r['task'], 'task')} | "
-            f"{display_method(r['method'])} | {_like(r)} | "
-            f"{_fmt(r['ours_mean'], r['ours_std'], decimals)} | "
-            f"{pair('ours_run_best_mean', 'ours_run_best_std', r)} | "
-            f"{pair('ours_last_mean', 'ours_last_std', r)} | "
-            f"{_fmt(r['paper_mean'], r['paper_std'], decimals)} | "
-            f"{r['diff']:+.{decimals}f} | {_signed(r['diff_paper_std'], 2)} | "
-            f"{_signed(r['diff_ci'], 2)} | {int(r['n_seeds'])} | {r['reward_set']} | "
-            f"{r['reasons']} |")
+    lines += ["| " + " | ".join(comparison_row(r, decimals)) + " |"
+              for r in comparison.to_dict("records")]
     if comparison.empty:
         lines.append("| (no cell in common with the paper: ExORL rnd/aps/proto/diayn only) |"
                      + " |" * 15)
@@ -442,7 +447,8 @@ def comparison_latex(comparison: pd.DataFrame, decimals: int = 0) -> str:
 
 def write_tables(cells: pd.DataFrame, out_dir: str | Path, methods: Sequence[str] | None = None,
                  compare: bool = True, decimals: int = 0, run_best: pd.DataFrame | None = None,
-                 settings: pd.DataFrame | None = None) -> dict[str, Path]:
+                 settings: pd.DataFrame | None = None,
+                 comparison: pd.DataFrame | None = None) -> dict[str, Path]:
     """Every table of ``cells`` as .md/.tex/.csv under ``out_dir``; {name: path}.
 
     Names: ``domains_<regime>_<protocol>``, ``tasks_<regime>_<protocol>``,
@@ -464,7 +470,8 @@ def write_tables(cells: pd.DataFrame, out_dir: str | Path, methods: Sequence[str
                     write_text(path, text)
                     written[f"{name}.{ext}"] = path
     if compare:
-        comparison = paper_comparison(cells, run_best=run_best, settings=settings)
+        if comparison is None:
+            comparison = paper_comparison(cells, run_best=run_best, settings=settings)
         for ext, text in (("md", comparison_markdown(comparison, decimals)),
                           ("tex", comparison_latex(comparison, decimals)),
                           ("csv", comparison.to_csv(index=False, lineterminator="\n"))):
