@@ -7,20 +7,16 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from dataclasses import MISSING, fields
 from typing import Any, NoReturn
 
-from zsrl_bench.core.config import option_help
+from zsrl_bench.cli.help import option_lines
 from zsrl_bench.core.errors import UserError
 
 
 def usage(doc: str, config_cls: type) -> str:
-    """The script's docstring, then ``key=default  help`` per option of ``config_cls``."""
-    lines = [doc.strip(), "", "options (default):"]
-    for f in fields(config_cls):
-        default = f.default_factory() if f.default_factory is not MISSING else f.default
-        lines.append(f"  {f.name}={default}  {option_help(f)}".rstrip())
-    return "\n".join(lines)
+    """The script's docstring, then each option with its default and help, as ``zsrl --help``
+    prints them."""
+    return "\n".join([doc.strip(), "", "options (default):", *option_lines(config_cls)])
 
 
 def run_script(main: Callable[[list[str]], Any], config_cls: type, doc: str | None,

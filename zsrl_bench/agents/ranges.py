@@ -103,7 +103,8 @@ def numeric_fields(config: Any) -> list[str]:
 
 
 def range_of(config: Any, name: str) -> Range | None:
-    own: Mapping[str, Range] = getattr(config, "RANGES", {}) or {}
+    """The config's own range for ``name`` (``MethodConfig.RANGES``), else the shared one."""
+    own: Mapping[str, Range] = config.RANGES
     return own.get(name) or FIELD_RANGES.get(name)
 
 

@@ -27,6 +27,7 @@ class AlgorithmSpec:
 
 
 _REGISTRY: dict[str, AlgorithmSpec] = {}
+_RESOLVED: dict[tuple[Any, ...], MethodConfig] = {}  # method_config's resolved configs
 _PLUGINS_LOADED = False
 
 A = TypeVar("A", bound=type)
@@ -123,5 +124,3 @@ def method_config(name: str, domain: str, dataset: str, regime: str, preset: str
         _RESOLVED[key] = config
     return copy.deepcopy(_RESOLVED[key])
 
-
-_RESOLVED: dict[tuple[Any, ...], MethodConfig] = {}  # method_config's resolved configs

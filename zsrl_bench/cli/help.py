@@ -15,10 +15,11 @@ def _default(f: Any) -> Any:
     return f.default
 
 
-def _lines(config_cls: type, names: list[str]) -> list[str]:
+def option_lines(config_cls: type, names: list[str] | None = None) -> list[str]:
+    """``  key=default  help`` for each field of ``config_cls`` (those in ``names`` if given)."""
     rows = []
     for f in fields(config_cls):
-        if f.name not in names:
+        if names is not None and f.name not in names:
             continue
         default = _default(f)
         if is_dataclass(default):
@@ -47,10 +48,10 @@ def command_help(name: str, summary: str) -> str:
            "options (default):"]
     all_names = [f.name for f in fields(schema.config_cls)]
     sweep = [n for n in all_names if name == "train" and n in SWEEP_FIELDS]
-    out += _lines(schema.config_cls, [n for n in all_names if n not in sweep])
+    out += option_lines(schema.config_cls, [n for n in all_names if n not in sweep])
     if sweep:
         out += ["", "sweep options (with -m: zsrl train -m algorithm=fb,vcfb seed=range(0,3)):"]
-        out += _lines(schema.config_cls, sweep)
+        out += option_lines(schema.config_cls, sweep)
     if name == "train":
         out += ["", "config group algorithm: one option per registered method (`zsrl algorithms`)"
                 "; `zsrl train algorithm=<name> domain=<d> dataset=<ds> --cfg job` prints every "

@@ -201,7 +201,6 @@ class EnvBatch:
             self.substeps = [int(round(e._env.control_timestep() / e.physics.model.opt.timestep))
                              for e in self.envs]
         self._rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        self._low, self._high = env._low, env._high
         task_names = list(self.domain.spec.tasks)
         self._task_index = np.array([task_names.index(t) for t in self.reward_tasks])
 
@@ -253,10 +252,9 @@ class EnvBatch:
     def _controls(self, actions: np.ndarray) -> np.ndarray:
         """Actuator controls [k, a] float64 of actions [k, a] in [-1, 1]: scaled to the ranges
         (ExORL's action-scale wrapper), or as given when ``scale_actions`` is off."""
-        actions = np.asarray(actions, dtype=np.float64)
         if not self.scale_actions:
-            return actions
-        return self._low + (np.clip(actions, -1.0, 1.0) + 1.0) * 0.5 * (self._high - self._low)
+            return np.asarray(actions, dtype=np.float64)
+        return self.envs[0].scale_action(actions)  # the wrapper's formula, broadcast over k
 
     def resimulate(self, states: np.ndarray, actions: np.ndarray
                    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:

@@ -106,7 +106,7 @@ def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
     rows, row_bytes = sized[largest]
     process = max(PRESET_PROCESS_GIB if c.config.preset else
                   PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
-    copies = any(copies_observations(c.method) for c in cells)
+    copies = any(copies_observations(m) for m in {c.method for c in cells})
     per_worker = process + (rows * row_bytes / GIB if copies else 0.0)
     return MemoryEstimate(rows * (row_bytes + 16) / GIB, per_worker, available_gib(),
                           "/".join(largest))

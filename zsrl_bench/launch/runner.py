@@ -7,6 +7,7 @@ lock on its run directory, so two launches of one grid never train a cell twice.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import queue
@@ -27,6 +28,7 @@ from zsrl_bench.records.runs import RunRecord, set_aside_records
 from zsrl_bench.training.config import TrainConfig
 
 EXIT_LOCKED = 3  # `zsrl train` exit code when another process holds the run's lock
+INTERRUPTED_CODES = (130, 143)  # a worker stopped by SIGINT / SIGTERM (its record says so)
 
 
 @dataclass
@@ -124,10 +126,8 @@ class Stopper:
 
 
 def _signal(proc: subprocess.Popen, signum: int) -> None:
-    try:
+    with contextlib.suppress(ProcessLookupError):  # it has just exited
         proc.send_signal(signum)
-    except ProcessLookupError:  # it has just exited
-        pass
 
 
 def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
@@ -160,8 +160,6 @@ def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
         record_failure(cell, code)
     return cell, code, time.perf_counter() - began
 
-
-INTERRUPTED_CODES = (130, 143)  # a worker stopped by SIGINT / SIGTERM (its record says so)
 
 
 def record_failure(cell: Cell, code: int) -> None:
