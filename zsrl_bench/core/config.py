@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
-from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.errors import UserError, first_line
 
 T = TypeVar("T")
 
@@ -73,7 +73,7 @@ def build(cls: type[T], *layers: Mapping[str, Any] | DictConfig, overrides: Sequ
         first = str(err).splitlines()[0]
         message = f"{key}: {first}" if key and key not in first else first
     except ValueError as err:  # a config's own check (__post_init__), e.g. an unknown policy
-        message = (str(err).splitlines() or [type(err).__name__])[0]
+        message = first_line(err)
     raise ConfigError(f"{context}: {message}" if context else message) from None
 
 

@@ -7,3 +7,9 @@ class UserError(ValueError):
 
 class RunFailed(RuntimeError):
     """Training failed; the run record says so (status failed, step, error)."""
+
+
+def first_line(err: BaseException) -> str:
+    """The first line of an exception's message (its type's name when it has none): some
+    errors, torch's C++ ones among them, carry a whole stack."""
+    return (str(err).splitlines() or [type(err).__name__])[0]

@@ -24,7 +24,7 @@ from zsrl_bench.agents.protocol import Agent, MethodConfig, restore_generator
 from zsrl_bench.core import signals
 from zsrl_bench.core.atomic import atomic_open, write_json
 from zsrl_bench.core.config import ConfigError, build, check_counts, to_dict
-from zsrl_bench.core.errors import RunFailed, UserError
+from zsrl_bench.core.errors import RunFailed, UserError, first_line
 from zsrl_bench.core.paths import data_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
 from zsrl_bench.data.reward_set import reward_sets
@@ -157,10 +157,9 @@ class Trainer:
                                              data_root(cfg.data_root))
         self.yaml = config_yaml(cfg, self.algo_cfg)
         self._stop = signals.StopFlag()
-        # the replication switches (training/replication.py): which task's reward scores each
-        # task, and whether actions reach the physics scaled
+        # the top-right replication switch (training/replication.py): which task's reward
+        # scores each task
         self.reward_of = reward_tasks(cfg.domain, self.tasks, cfg.replicate_jaco_top_right)
-        self.scale_actions = not cfg.replicate_unscaled_actions
 
     def _check_same_config(self) -> None:
         diff = config_difference(self.record.config_path, self.yaml)
@@ -214,7 +213,7 @@ class Trainer:
             self.agent.load_state_dict(state["agent"])
             step = int(state["step"])
         except Exception as err:  # truncated, empty, or another method's file
-            detail = (str(err).splitlines() or [type(err).__name__])[0][:120]
+            detail = first_line(err)[:120]
             raise UserError(f"{path}: not a readable checkpoint of this run ({detail}); a run "
                             f"keeps only this one, so delete it and rerun the same command to "
                             f"train the run again from step 0") from None
@@ -226,7 +225,8 @@ class Trainer:
     def make_eval_envs(self, tasks: list[str], episodes: int, workers: int | None) -> EnvBatch:
         """The run's evaluation environments, with its replication switches."""
         return make_eval_envs(self.cfg.domain, tasks, episodes, workers=workers,
-                              reward_of=self.reward_of, scale_actions=self.scale_actions)
+                              reward_of=self.reward_of,
+                              scale_actions=not self.cfg.replicate_unscaled_actions)
 
     def infer_z(self) -> dict[str, torch.Tensor]:
         if self.goals:
@@ -301,8 +301,7 @@ class Trainer:
         """Record a failure (status failed, the error in one line, the traceback in
         error.txt) and the one-line error to raise."""
         record = self.record
-        # one line: some errors (torch's C++ ones, e.g. a full disk) carry a whole stack
-        error = f"{type(err).__name__}: {(str(err).splitlines() or [''])[0]}"
+        error = f"{type(err).__name__}: {first_line(err)}"
         record.update_meta(status="failed", step=self._step, error=error, ended=now())
         (record.path / "error.txt").write_text(traceback.format_exc())
         return RunFailed(f"run failed at step {self._step}: {error} (record: {record.path})")
