@@ -205,10 +205,9 @@ def grid_text(spec: GridSpec) -> str:
 
 
 def check_grid_target(path: Path, text: str, overwrite: bool) -> None:
-    """save_grid= writes a .yaml file: never a shipped grid or a folder; a file that exists with
-    other contents only with ``overwrite=true`` (the same contents: a rerun, nothing changes)."""
-    if path.suffix not in (".yaml", ".yml"):
-        raise ConfigError(f"save_grid={path}: give a path ending in .yaml")
+    """save_grid= (a .yaml path, checked first) writes never a shipped grid or a folder, and a
+    file that exists with other contents only with ``overwrite=true`` (the same contents: a
+    rerun, nothing changes)."""
     if path.resolve().parent == GRID_DIR.resolve():
         raise ConfigError(f"save_grid={path}: that is a grid shipped with zsrl-bench; save the "
                           f"sweep under another path")

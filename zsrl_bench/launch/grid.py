@@ -243,8 +243,8 @@ def cell_options(spec: GridSpec, method: str, domain: str, dataset: str,
 def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None = None
           ) -> list[Cell]:
     """Every cell of the grid, in method, variant, domain, dataset, seed order; each cell's
-    options are checked as ``zsrl train`` checks them (a dry run refuses what a run would)."""
-    check_option_keys(spec, f"grid {spec.name}")
+    options are checked as ``zsrl train`` checks them (a dry run refuses what a run would);
+    the option blocks' names were checked when the file was loaded (:func:`load_grid`)."""
     variants: list[str | None] = list(spec.variants) or [None]
     out = []
     for method, variant, domain, dataset in itertools.product(spec.methods, variants,
