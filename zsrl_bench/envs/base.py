@@ -96,10 +96,15 @@ class DomainEnv:
         time_step = self._env.reset()
         return flatten_observation(time_step.observation, self._obs_keys)
 
+    def controls(self, action: np.ndarray) -> np.ndarray:
+        """What reaches the actuators for actions [..., a]: ``scale_action``, or the actions as
+        given (float64) when ``scale_actions`` is off."""
+        if self.scale_actions:
+            return self.scale_action(action)
+        return np.asarray(action, dtype=np.float64)
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]:
-        control = (self.scale_action(action) if self.scale_actions
-                   else np.asarray(action, dtype=np.float64))
-        time_step = self._env.step(control)
+        time_step = self._env.step(self.controls(action))
         obs = flatten_observation(time_step.observation, self._obs_keys)
         return obs, float(time_step.reward or 0.0), bool(time_step.last())
 

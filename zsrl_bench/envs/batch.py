@@ -166,7 +166,6 @@ class EnvBatch:
         if len(self.reward_tasks) != len(self.tasks):
             raise ValueError(f"{len(self.reward_tasks)} reward tasks for {len(self.tasks)} "
                              f"environments")
-        self.scale_actions = scale_actions
         self.envs: list[DomainEnv] = [make_env(domain, task, 0) for task in self.reward_tasks]
         for env in self.envs:
             env.scale_actions = scale_actions
@@ -250,11 +249,9 @@ class EnvBatch:
         return obs.astype(np.float32), rewards, done
 
     def _controls(self, actions: np.ndarray) -> np.ndarray:
-        """Actuator controls [k, a] float64 of actions [k, a] in [-1, 1]: scaled to the ranges
-        (ExORL's action-scale wrapper), or as given when ``scale_actions`` is off."""
-        if not self.scale_actions:
-            return np.asarray(actions, dtype=np.float64)
-        return self.envs[0].scale_action(actions)  # the wrapper's formula, broadcast over k
+        """Actuator controls [k, a] float64 of actions [k, a] in [-1, 1], as every environment
+        of the batch makes them (``DomainEnv.controls``, broadcast over k)."""
+        return self.envs[0].controls(actions)
 
     def resimulate(self, states: np.ndarray, actions: np.ndarray
                    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
