@@ -24,6 +24,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from zsrl_bench.core.atomic import atomic_open, write_json, write_text
 from zsrl_bench.core.errors import UserError
 
@@ -211,8 +213,6 @@ def check_run_folder(path: Path) -> None:
     config = path / "config.yaml"
     if config.is_file():
         try:
-            import yaml  # noqa: PLC0415
-
             train = (yaml.safe_load(config.read_text()) or {}).get("train")
         except Exception:  # noqa: BLE001 - any unreadable file: not our record
             train = None
