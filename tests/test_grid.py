@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from zsrl_bench import cli
-from zsrl_bench.core.errors import UserError
+from zsrl_bench.agents import registry
+from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.data.collect import collect
+from zsrl_bench.launch.cell import CellJob, config_from_json
 from zsrl_bench.launch.grid import cells, load_grid
 from zsrl_bench.launch.runner import EXIT_LOCKED, cell_state, launch_local, launch_slurm
 from zsrl_bench.records.lock import RunLock, RunLocked, is_locked
@@ -180,10 +185,11 @@ def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
                 seen.append(gpu)
             # seed 0 runs long: the free slot (GPU 7) takes seeds 1-3 one after another, which
             # a GPU chosen by cell index would get wrong
-            time.sleep(0.6 if "seed=0" in self.argv else 0.1)
+            config = config_from_json(self.argv[-1])  # what the worker would train
+            time.sleep(0.6 if config.seed == 0 else 0.1)
             with lock:
                 running.remove(gpu)
-            assert "device=cuda" in self.argv
+            assert config.device == "cuda"
             return 0
 
     monkeypatch.setattr(runner.subprocess, "Popen", FakeWorker)
@@ -295,6 +301,47 @@ def test_an_edited_grid_makes_its_records_stale(tmp_path: Path, data_root: Path,
     assert "finished" in capsys.readouterr().out
 
 
+NO_TORCH_CHECK = """
+import sys
+from zsrl_bench.cli.app import main
+codes = [main(["status", "grid={grid}", "results_root={results}"]),
+         main(["report", "grid={grid}", "results_root={results}", "reps=50"])]
+print("EXIT", codes, "TORCH", "torch" in sys.modules)
+"""
+
+
+def test_status_and_report_read_records_without_torch(tmp_path: Path, data_root: Path,
+                                                      monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    grid = write_truth_grid(tmp_path / "truth.yaml")
+    results = tmp_path / "results"
+    assert cli.main(["grid", f"grid={grid}", "workers=1", f"results_root={results}",
+                     f"data_root={data_root}"]) == 0
+    script = NO_TORCH_CHECK.format(grid=grid, results=results)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1], timeout=300)
+    assert "finished" in done.stdout and "one-page report" in done.stdout, done.stderr
+    assert "EXIT [0, 0] TORCH False" in done.stdout, done.stdout + done.stderr
+    # what a cell states is checked without the method's code ...
+    text = grid.read_text().replace("  preset: tiny\n", "  preset: tiny\n  agent: {lr_f: 0.5}\n")
+    grid.write_text(text)
+    cell = cells(load_grid(str(grid)), str(results), str(data_root))[0]
+    assert cell_state(cell).state == "stale" and "algorithm.lr_f" in cell_state(cell).error
+    # ... an override equal to what the record ran with is the same run ...
+    recorded = yaml.safe_load(RunRecord(cell.run_dir).config_path.read_text())["algorithm"]
+    grid.write_text(text.replace("lr_f: 0.5", f"lr_f: {recorded['lr_f']}"))
+    cell = cells(load_grid(str(grid)), str(results), str(data_root))[0]
+    assert cell_state(cell).state == cell_state(cell, exact=True).state == "finished"
+    # ... and a method default changed since the record was written takes the exact check
+    from algorithms.fb import FBConfig
+
+    monkeypatch.setitem(FBConfig.PRESETS, "tiny", {**FBConfig.PRESETS["tiny"], "tau": 0.5})
+    monkeypatch.setattr(registry, "_RESOLVED", {})
+    assert cell_state(cell).state == "finished"
+    exact = cell_state(cell, exact=True)
+    assert exact.state == "stale" and "algorithm.tau" in exact.error
+
+
 def test_a_cell_that_fails_at_start_up_is_recorded_failed(tmp_path: Path, data_root: Path,
                                                           capsys: pytest.CaptureFixture) -> None:
     # a task the domain does not have: known only once the run builds its domain
@@ -308,6 +355,26 @@ def test_a_cell_that_fails_at_start_up_is_recorded_failed(tmp_path: Path, data_r
     assert "failed" in row and "unknown task 'stand' for domain jaco" in row
     meta = json.loads(next((tmp_path / "results" / "runs").rglob("meta.json")).read_text())
     assert meta["status"] == "failed" and meta["exit_code"] == 2
+
+
+def test_a_cell_takes_one_route_locally_and_on_slurm(tmp_path: Path, data_root: Path) -> None:
+    # the same failing cell, once by a local worker and once as the job a Slurm node runs
+    # (submitit's debug executor would stop in pdb on a failure), ends with the same record:
+    # one route (launch/cell.py), one failure path
+    grid = write_truth_grid(tmp_path / "truth.yaml", domain="jaco")
+    metas = []
+    for launcher, results in (("local", tmp_path / "local"), ("slurm", tmp_path / "slurm")):
+        spec = load_grid(str(grid), {"cluster": "debug"})
+        cell = cells(spec, str(results), str(data_root))[0]
+        if launcher == "local":
+            assert launch_local([cell], workers=1, say=lambda _: None)["failed"] == 1
+        else:
+            with pytest.raises(RunFailed, match="exit code 2: unknown task 'stand'"):
+                CellJob(cell.config)()
+        meta = RunRecord(cell.run_dir).read_meta()
+        metas.append({k: meta.get(k) for k in ("status", "exit_code", "error")})
+    assert metas[0] == metas[1] and metas[0]["status"] == "failed"
+    assert metas[0]["exit_code"] == 2 and "unknown task 'stand'" in metas[0]["error"]
 
 
 def test_runs_of_one_cell_from_two_sources_are_different_cells(tmp_path: Path,
@@ -344,3 +411,11 @@ def test_grid_prints_progress_lines_for_running_cells(tmp_path: Path, data_root:
     assert lines, err
     running = [line for line in lines if ": running " in line]
     assert running and all("/1500 (" in line and "upd/s" in line for line in running)
+
+
+def test_a_worker_given_a_broken_config_says_so_in_one_line() -> None:
+    done = subprocess.run([sys.executable, "-m", "zsrl_bench.launch.cell", '{"seed": "x"'],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip().startswith("cell: error: cell config:"), done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1

@@ -10,6 +10,7 @@ import pytest
 from tests.readme_method import registered_readme_method
 from zsrl_bench import cli
 from zsrl_bench.agents import registry
+from zsrl_bench.agents.plugins import declared_names, names_in_source
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.collect import collect
 from zsrl_bench.training.trainer import TrainConfig, Trainer
@@ -34,6 +35,23 @@ def test_registering_a_name_twice_is_refused() -> None:
 
     with pytest.raises(ValueError, match="registered twice"):
         registry.register("fb", spec.config_cls)(Other)
+
+
+def test_the_plugins_names_read_from_source_are_the_registered_ones() -> None:
+    # `zsrl status` reads them without importing torch: the two lists must agree
+    assert sorted(declared_names()) == registry.names()
+    assert names_in_source('@register("a", C)\nclass A: ...\nreg.register("b")(B)\n'
+                           'register(name)(C)\nprint("register")\n') == ["a", "b"]
+
+
+def test_a_plugin_name_computed_at_run_time_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    spec = registry.get("fb")
+    hidden = type("Hidden", (spec.agent_cls,), {"__module__": "algorithms.fb"})
+    monkeypatch.setitem(registry._REGISTRY, "fb_" + "computed",
+                        registry.AlgorithmSpec("fb_computed", spec.config_cls, hidden, ""))
+    with pytest.raises(TypeError, match=r"'fb_computed' \(algorithms.fb\): write its name as a "
+                                        r"string literal"):
+        registry._check_declared()
 
 
 def test_readme_example_method_trains_through_the_harness(tmp_path: Path) -> None:

@@ -9,6 +9,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from zsrl_bench.agents.plugins import PLUGIN_PACKAGE, declared_names
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 from zsrl_bench.agents.ranges import check_ranges
 from zsrl_bench.core.config import build
@@ -55,9 +56,6 @@ def register(name: str, config_cls: type, description: str = "", floor: bool = F
     return wrap
 
 
-PLUGIN_PACKAGE = "algorithms"  # where methods live; found by name, as plug-ins are
-
-
 def load_plugins() -> None:
     """Import every module of the ``algorithms`` package so that each registers itself.
 
@@ -71,7 +69,20 @@ def load_plugins() -> None:
     for info in pkgutil.iter_modules(package.__path__):
         if not info.name.startswith("_"):
             importlib.import_module(f"{PLUGIN_PACKAGE}.{info.name}")
+    _check_declared()
     _PLUGINS_LOADED = True
+
+
+def _check_declared() -> None:
+    """Every plug-in's name must be readable from its source (``zsrl status`` reads it there,
+    without importing torch): a name computed at run time is refused in one line."""
+    declared = declared_names()
+    for name, spec in _REGISTRY.items():
+        module = spec.agent_cls.__module__
+        if module.startswith(f"{PLUGIN_PACKAGE}.") and name not in declared:
+            raise TypeError(f"algorithm {name!r} ({module}): write its name as a string literal, "
+                            f'@register("{name}", ...), so that commands which do not import '
+                            f"the methods (zsrl status, zsrl report) find it")
 
 
 def names() -> list[str]:

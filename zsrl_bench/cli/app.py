@@ -14,7 +14,7 @@ from typing import Any
 from zsrl_bench.cli.schemas import COMMANDS, Command
 from zsrl_bench.core import signals
 from zsrl_bench.core.errors import RunFailed, UserError
-from zsrl_bench.launch.runner import EXIT_LOCKED
+from zsrl_bench.launch.cell import EXIT_LOCKED
 from zsrl_bench.records.lock import RunLocked
 
 FLAGS = {"-m": "multirun", "--multirun": "multirun", "--cfg": "cfg", "-c": "cfg",

@@ -17,6 +17,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from zsrl_bench.agents.plugins import declared_names
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.records.runs import method_label
@@ -288,8 +289,7 @@ def fields_of(cls: type) -> list[str]:
 
 
 def unregistered(spec: GridSpec) -> list[str]:
-    """Methods of the grid that no plug-in registers (their cells are skipped)."""
-    from zsrl_bench.agents import registry  # the plug-ins import torch: only when asked
-
-    known = set(registry.names())
+    """Methods of the grid that no plug-in declares (their cells are skipped); read from the
+    plug-ins' source, so no torch (``agents/plugins.py``; the registry checks it matches)."""
+    known = set(declared_names())
     return [m for m in spec.methods if m not in known]

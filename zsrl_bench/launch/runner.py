@@ -1,18 +1,17 @@
 """Running a grid's cells: locally in parallel workers, or on Slurm through submitit.
 
-Each cell is one ``zsrl train`` run whose run directory is fixed by its config, so a rerun
-skips finished cells and resumes unfinished ones from their checkpoints. The trainer holds a
-lock on its run directory, so two launches of one grid never train a cell twice.
+Each cell is one training run whose run directory is fixed by its config, so a rerun skips
+finished cells and resumes unfinished ones from their checkpoints. Either way a cell takes one
+route, ``launch/cell.py``'s ``run_cell``: a local worker process runs it, a Slurm job runs it.
+The trainer holds a lock on its run directory, so two launches never train a cell twice.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 import queue
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -22,13 +21,17 @@ from pathlib import Path
 
 from zsrl_bench.core import signals
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.launch.cell import (
+    EXIT_LOCKED,
+    INTERRUPTED_CODES,
+    CellJob,
+    record_failed,
+    worker_argv,
+)
 from zsrl_bench.launch.grid import Cell, GridSpec
-from zsrl_bench.records.lock import RunLocked, is_locked
+from zsrl_bench.records.lock import is_locked
 from zsrl_bench.records.runs import RunRecord, set_aside_records
-from zsrl_bench.training.config import TrainConfig
-
-EXIT_LOCKED = 3  # `zsrl train` exit code when another process holds the run's lock
-INTERRUPTED_CODES = (130, 143)  # a worker stopped by SIGINT / SIGTERM (its record says so)
+from zsrl_bench.training.identity import config_difference, grid_difference
 
 
 @dataclass
@@ -41,13 +44,22 @@ class CellState:
     error: str | None = None
 
 
-def stale_keys(cell: Cell) -> list[str]:
+def stale_keys(cell: Cell, exact: bool = False) -> list[str]:
     """Config keys in which the cell's run record differs from the cell ([] if none or no
-    record): such a record is stale, another experiment than the grid now describes."""
+    record): such a record is stale, another experiment than the grid now describes.
+
+    By default the record is compared with what the cell states, which needs no method code
+    (``zsrl status``, ``zsrl report``: no torch); ``exact=True`` also compares it with the file
+    a run would write now, the method's current defaults included (``zsrl grid``, which loads
+    the methods anyway). See ``training/identity.py``."""
     record = RunRecord(cell.run_dir)
     if not record.config_path.is_file():
         return []
-    from zsrl_bench.training.trainer import config_difference, expected_config_yaml  # torch
+    stated = grid_difference(record.config_path, cell.config)
+    if stated or not exact:
+        return stated
+    from zsrl_bench.training.trainer import expected_config_yaml  # torch and the methods
+
     try:
         expected = expected_config_yaml(cell.config)
     except UserError:  # the cell itself is invalid (e.g. an unknown preset): training says so
@@ -55,11 +67,12 @@ def stale_keys(cell: Cell) -> list[str]:
     return config_difference(record.config_path, expected)
 
 
-def cell_state(cell: Cell) -> CellState:
+def cell_state(cell: Cell, exact: bool = False) -> CellState:
+    """Where the cell stands by its run record (``exact``: as in ``stale_keys``)."""
     record = RunRecord(cell.run_dir)
     meta = record.read_meta()
     step, steps = int(meta.get("step") or 0), cell.config.steps
-    stale = stale_keys(cell)
+    stale = stale_keys(cell, exact)
     if stale:
         return CellState("stale", step, steps, f"record's config differs in {', '.join(stale)}")
     if meta.get("status") == "finished" and record.final_path.is_file():
@@ -132,7 +145,7 @@ def _signal(proc: subprocess.Popen, signum: int) -> None:
 
 def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
                         stopper: Stopper | None = None) -> tuple[Cell, int, float]:
-    """Run one cell as ``python -m zsrl_bench.cli train ...``; output goes to its train.log.
+    """Run one cell in a worker process (``launch/cell.py``); output goes to its train.log.
 
     ``gpu``: for a ``device=cuda`` cell, the one GPU the process sees (``CUDA_VISIBLE_DEVICES``),
     so parallel workers do not all land on GPU 0; the cell's config keeps ``device=cuda``.
@@ -145,8 +158,9 @@ def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
         env["CUDA_VISIBLE_DEVICES"] = gpu
     began = time.perf_counter()
     with (cell.run_dir / "train.log").open("a") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "zsrl_bench.cli", "train", *cell.argv(),
-                                 "progress=false"], stdout=log, stderr=subprocess.STDOUT,
+        log.write(f"# {cell.command()}\n")  # what the worker trains, as a command to rerun
+        log.flush()
+        proc = subprocess.Popen(worker_argv(cell.config), stdout=log, stderr=subprocess.STDOUT,
                                 env=env, start_new_session=stopper is not None)
         if stopper is not None:
             stopper.started(proc)
@@ -163,18 +177,11 @@ def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
 
 
 def record_failure(cell: Cell, code: int) -> None:
-    """Make a failed cell's record say so, also when the trainer never got to write one (a bad
-    option, a missing dataset): status failed, the log's last line as the error, the exit code."""
-    record = RunRecord(cell.run_dir)
-    try:
-        meta = record.read_meta()
-    except UserError:
-        meta = {}
-    lines = [line for line in (cell.run_dir / "train.log").read_text().splitlines()
-             if line.strip()] if (cell.run_dir / "train.log").is_file() else []
-    error = meta.get("error") if meta.get("status") == "failed" else None
-    record.update_meta(status="failed", step=int(meta.get("step") or 0), exit_code=code,
-                       error=error or (lines[-1] if lines else f"exit code {code}"))
+    """Make a failed cell's record say so also when its worker could not (killed, or dead
+    before its first line): status failed, the log's last line as the error, the exit code."""
+    log = cell.run_dir / "train.log"
+    lines = [line for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
+    record_failed(cell.run_dir, lines[-1] if lines else f"exit code {code}", code)
 
 
 def failure_advice(codes: dict[int, int]) -> str:
@@ -283,7 +290,7 @@ def launch_local(cells: Sequence[Cell], workers: int,
               "skipped_stale": 0}
     todo, stale = [], []
     for cell in cells:
-        state = cell_state(cell)
+        state = cell_state(cell, exact=True)
         if state.state == "finished":
             counts["skipped_finished"] += 1
         elif state.state == "running":
@@ -360,37 +367,12 @@ def launch_local(cells: Sequence[Cell], workers: int,
     return counts
 
 
-class TrainJob:
-    """A submitit job training one cell; on timeout or preemption it requeues itself and the
-    trainer resumes from its latest checkpoint."""
-
-    def __init__(self, config: TrainConfig):
-        self.config = config
-
-    def __call__(self) -> int:
-        """Train the cell in this process (the trainer directly, no CLI); a failed run raises
-        ``RunFailed`` so that the job is marked failed. Returns 0, or EXIT_LOCKED when another
-        process holds the run's lock."""
-        from zsrl_bench.training.trainer import run_train
-
-        try:
-            run_train(dataclasses.replace(self.config, progress=False))
-        except RunLocked:
-            return EXIT_LOCKED
-        return 0
-
-    def checkpoint(self) -> object:
-        import submitit
-
-        return submitit.helpers.DelayedSubmission(TrainJob(self.config))
-
-
 def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
                  say: Callable[[str], None] = print) -> list[object]:
     """Submit the unfinished cells as one submitit job array; returns the jobs."""
     import submitit
 
-    states = {c.run_dir: cell_state(c).state for c in cells}
+    states = {c.run_dir: cell_state(c, exact=True).state for c in cells}
     stale = [c for c in cells if states[c.run_dir] == "stale"]
     if stale:
         raise UserError(f"{len(stale)} cell(s) are stale (their run records hold another config "
@@ -407,7 +389,7 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
         params["slurm_partition"] = spec.slurm.partition
     executor.update_parameters(**params)
     with executor.batch():
-        jobs = [executor.submit(TrainJob(cell.config)) for cell in todo]
+        jobs = [executor.submit(CellJob(cell.config)) for cell in todo]
     ids = [getattr(j, "job_id", "?") for j in jobs]
     say(f"submitted {len(jobs)} job(s) to {executor.cluster} (logs: {folder}); ids: "
         f"{', '.join(map(str, ids[:5]))}{' ...' if len(ids) > 5 else ''}")

@@ -12,7 +12,6 @@ import math
 import sys
 import time
 import traceback
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -42,7 +41,6 @@ from zsrl_bench.records.runs import (
     with_legacy_values,
 )
 from zsrl_bench.training.config import (
-    LOCATION_FIELDS,
     EvalConfig,
     TrainConfig,
     check_device,
@@ -52,6 +50,7 @@ from zsrl_bench.training.config import (
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
+from zsrl_bench.training.identity import config_difference, config_yaml
 from zsrl_bench.training.replication import reward_tasks
 
 
@@ -77,61 +76,17 @@ def algorithm_config(cfg: TrainConfig) -> MethodConfig:
                                   cfg.agent)
 
 
-def agent_overrides(cfg: TrainConfig, algo_cfg: Any) -> dict[str, Any]:
-    """The fields of ``algo_cfg`` that differ from the run's defaults (field defaults, per-run
-    rows, preset): the canonical ``agent.*`` overrides, whichever way they were written."""
-    base = to_dict(registry.method_config(cfg.algorithm, cfg.domain, cfg.dataset, regime(cfg),
+def method_defaults(cfg: TrainConfig) -> dict[str, Any]:
+    """The run's method config before ``agent.*`` overrides (field defaults, per-run rows,
+    preset), as a plain dict."""
+    return to_dict(registry.method_config(cfg.algorithm, cfg.domain, cfg.dataset, regime(cfg),
                                           cfg.preset))
-    return {k: v for k, v in to_dict(algo_cfg).items() if base.get(k) != v}
-
-
-def config_yaml(cfg: TrainConfig, algo_cfg: Any) -> str:
-    train = to_dict(cfg)
-    for key in ("progress", "eval_workers"):  # how it runs, not what it computes
-        train.pop(key)
-    # an override equal to its default is no override: `agent.lr=<default>` is the same run
-    train["agent"] = agent_overrides(cfg, algo_cfg)
-    return OmegaConf.to_yaml({"train": train, "algorithm": to_dict(algo_cfg)})
-
-
-LOCATION_KEYS = frozenset(f"train.{name}" for name in LOCATION_FIELDS)  # config.yaml keys
-
-
-def config_difference(path: Path, expected_yaml: str) -> list[str]:
-    """The ``section.key`` names, locations aside, in which the config file ``path`` differs
-    from ``expected_yaml`` ([] when equal, absent, or equal once the fields it predates are read
-    as they behaved then; ["layout"] when only the text differs otherwise)."""
-    if not path.is_file() or path.read_text() == expected_yaml:
-        return []
-    try:
-        old = OmegaConf.to_container(OmegaConf.load(path))
-        if not isinstance(old, dict) or not all(isinstance(v, dict) or v is None
-                                                for v in old.values()):
-            raise ValueError("not a mapping of sections")
-    except Exception as err:  # noqa: BLE001 - any unreadable file: say which
-        detail = (" ".join(str(err).split()) or type(err).__name__)[:120]
-        raise UserError(f"{path}: not a readable run config ({detail}); restore it, or move the "
-                        f"run folder away to train it again") from None
-    new = OmegaConf.to_container(OmegaConf.create(expected_yaml))
-    # a field added since the old file was written reads as it behaved then, else its default
-    defaults = to_dict(TrainConfig())
-    new_train = new.get("train") or {}
-    predated = {k for k in new_train if k not in (old.get("train") or {})}
-    old_train = with_legacy_values(old.get("train") or {})
-    old["train"] = {**{k: defaults[k] for k in new_train if k in defaults}, **old_train}
-    keys = sorted({(s, k) for section in (old, new) for s in section
-                   for k in (section.get(s) or {})})
-    diff = [f"{s}.{k}" for s, k in keys
-            if (old.get(s) or {}).get(k) != (new.get(s) or {}).get(k)]
-    moved = [key for key in diff if key in LOCATION_KEYS]
-    return [key for key in diff if key not in LOCATION_KEYS] or (
-        [] if moved or predated else ["layout"])
 
 
 def expected_config_yaml(cfg: TrainConfig) -> str:
     """The config.yaml a run of ``cfg`` writes (train options and the resolved algorithm
     config: defaults, per-run rows, preset, overrides): a grid cell's full identity."""
-    return config_yaml(cfg, algorithm_config(cfg))
+    return config_yaml(cfg, to_dict(algorithm_config(cfg)), method_defaults(cfg))
 
 
 class Trainer:
@@ -155,7 +110,7 @@ class Trainer:
         self.record = RunRecord(cfg.run_dir or default_run_dir(cfg))
         self.dataset_path = dataset_location(cfg.source, cfg.domain, cfg.dataset,
                                              data_root(cfg.data_root))
-        self.yaml = config_yaml(cfg, self.algo_cfg)
+        self.yaml = config_yaml(cfg, to_dict(self.algo_cfg), method_defaults(cfg))
         self._stop = signals.StopFlag()
         # the top-right replication switch (training/replication.py): which task's reward
         # scores each task
