@@ -328,8 +328,9 @@ def test_a_folder_that_is_not_a_dataset_is_left_alone(capsys, server, tmp_path):
 
 
 def test_unknown_names(capsys, tmp_path):
-    line = error_line(capsys, "download", "exorl", "domain=cheetah", "dataset=rnd")
-    assert "unknown domain 'cheetah'; known: walker, quadruped, jaco" in line
+    line = error_line(capsys, "download", "exorl", "domain=hopper", "dataset=rnd")
+    assert ("unknown domain 'hopper'; known: walker, quadruped, jaco, point_mass_maze, cheetah, "
+            "cartpole") in line
     line = error_line(capsys, "download", "exorl", "dataset=rndd")
     assert "unknown dataset 'rndd'" in line and "icm_apt" in line
     assert "dataset=<algorithm>" in error_line(capsys, "download", "exorl")

@@ -11,13 +11,40 @@ from zsrl_bench.envs import get_domain, make_env
 from zsrl_bench.envs.batch import LEAN_DOMAINS, EnvBatch
 from zsrl_bench.training.evaluate import evaluate, make_eval_envs
 
-# steps compared per task: walker/quadruped episodes are 1000 steps, jaco's 250
-STEPS = {"walker": 300, "quadruped": 150, "jaco": 250}  # jaco: to its time limit
+# steps compared per task: the DMC episodes are 1000 steps, jaco's 250
+STEPS = {"walker": 300, "quadruped": 150, "jaco": 250,  # jaco: to its time limit
+         "point_mass_maze": 200, "cheetah": 150, "cartpole": 200}
 ALL_TASKS = [(d, t) for d in STEPS for t in get_domain(d).spec.tasks]
 
 
-def test_twelve_tasks_are_covered() -> None:
-    assert len(ALL_TASKS) == 12 and set(LEAN_DOMAINS) == {"walker", "quadruped", "jaco"}
+def test_every_lean_domain_task_is_covered() -> None:
+    assert len(ALL_TASKS) == 24 and set(LEAN_DOMAINS) == set(STEPS)
+
+
+@pytest.mark.parametrize("task", get_domain("point_mass_maze").spec.tasks)
+def test_maze_rewards_at_the_target_equal_dm_control(task: str) -> None:
+    """Random actions seldom reach a maze target: start both paths beside it, where the reward
+    (and its control term) is large, and compare a short stretch of steps."""
+    from zsrl_bench.envs.point_mass_maze import TARGETS
+
+    batch = EnvBatch("point_mass_maze", [task])
+    reference = make_env("point_mass_maze", task, 5)
+    batch.reset([5])
+    reference.reset()
+    state = np.array([*TARGETS[task][:2], 0.01, -0.01])
+    for physics in (batch.envs[0].physics, reference.physics):
+        physics.set_state(state)
+        physics.forward()
+    rng = np.random.default_rng(1)
+    rewards = []
+    for _ in range(20):
+        action = rng.uniform(-1, 1, (1, 2)).astype(np.float32)
+        obs, reward, _ = batch.step(action, np.array([0]))
+        ref_obs, ref_reward, _ = reference.step(action[0])
+        np.testing.assert_allclose(obs[0], ref_obs, atol=1e-6)
+        assert abs(reward[0] - ref_reward) <= 1e-9
+        rewards.append(ref_reward)
+    assert max(rewards) > 0.5  # the comparison was made where the reward is large
 
 
 @pytest.mark.parametrize(("domain", "task"), ALL_TASKS)

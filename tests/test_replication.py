@@ -132,7 +132,8 @@ def test_unscaled_reward_set_is_re_simulated(collected_root: Path) -> None:
         path = collected_root / "local" / domain / "random"
         tasks = list(get_domain(domain).spec.tasks)
         stored = reward_sets(dataset, path, domain, tasks, 100, seed=3)
-        resim = reward_sets(dataset, path, domain, tasks, 100, seed=3, resimulate=True)
+        resim = reward_sets(dataset, path, domain, tasks, 100, seed=3, resimulate=True,
+                            scale_actions=False)
         rows = np.sort(dataset.rows_np[np.random.default_rng(3).choice(len(dataset), 100,
                                                                        replace=False)])
         batch = EnvBatch(domain, [tasks[0]], scale_actions=False)

@@ -41,7 +41,7 @@ from zsrl_bench.envs import DomainSpec, get_domain
 
 EXORL_URL = "https://dl.fbaipublicfiles.com/exorl"
 EXORL_URL_ENV = "ZSRL_EXORL_URL"
-EXORL_DOMAINS = ("walker", "quadruped", "jaco")
+EXORL_DOMAINS = ("walker", "quadruped", "jaco", "point_mass_maze", "cheetah", "cartpole")
 EXORL_ALGORITHMS = ("aps", "icm_apt", "diayn", "disagreement", "icm", "proto", "random", "rnd",
                     "smm")
 KITCHEN_DATASETS = ("mixed", "partial", "complete")

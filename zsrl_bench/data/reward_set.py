@@ -6,10 +6,11 @@ run's seed by default, as zero-shot-rl, BREEZE and HILP draw it (``reward_set_se
 fixed ``reward_set_seed`` gives every method and seed the same samples (this project's rule
 before, seed 0).
 
-With ``resimulate`` (the ``replicate_unscaled_actions`` switch) each sample is re-simulated as
-zero-shot-rl's ``process_timesteps`` does: from the stored state before the transition, one
-control step with the stored action given to the actuators unscaled, pairing the re-simulated
-next observation with the rewards of the re-simulated next state.
+With ``resimulate`` (the ``replicate_unscaled_actions`` and ``replicate_resimulated_rewards``
+switches) each sample is re-simulated as zero-shot-rl's ``process_timesteps`` does: from the
+stored state before the transition, one control step with the stored action given to the
+actuators (unscaled with ``scale_actions=False``), pairing the re-simulated next observation with
+the rewards of the re-simulated next state, whose control is that action.
 """
 
 from __future__ import annotations
@@ -38,21 +39,21 @@ def reward_set_rows(dataset: OfflineDataset, size: int = REWARD_SET_SIZE,
 
 def reward_sets(dataset: OfflineDataset, dataset_path: Path, domain: str, tasks: Sequence[str],
                 size: int = REWARD_SET_SIZE, seed: int = REWARD_SET_SEED,
-                reward_of: Mapping[str, str] | None = None, resimulate: bool = False
-                ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+                reward_of: Mapping[str, str] | None = None, resimulate: bool = False,
+                scale_actions: bool = True) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
     """{task: (next_obs [n, o], rewards [n])} on the dataset's device.
 
     Rewards come from the relabeled reward files when they exist, else from the stored physics.
     ``reward_of``: {task: the task whose reward labels it} (default: itself; the
     ``replicate_jaco_top_right`` switch maps reach_top_right to reach_bottom_right).
-    ``resimulate``: re-simulated samples with unscaled actions (see the module doc).
+    ``resimulate``: re-simulated samples, actions scaled or not (``scale_actions``; module doc).
     """
     reward_of = dict(reward_of or {})
     sources = {task: reward_of.get(task, task) for task in tasks}
     rows = reward_set_rows(dataset, size, seed)
     device = dataset.device
     if resimulate:
-        next_obs_np, computed = _resimulated(dataset, domain, rows)
+        next_obs_np, computed = _resimulated(dataset, domain, rows, scale_actions)
         next_obs = torch.as_tensor(next_obs_np, device=device)
         return {task: (next_obs, torch.as_tensor(computed[sources[task]].astype(np.float32),
                                                  device=device)) for task in tasks}
@@ -72,13 +73,13 @@ def reward_sets(dataset: OfflineDataset, dataset_path: Path, domain: str, tasks:
     return {task: (next_obs, labels[sources[task]]) for task in tasks}
 
 
-def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray
+def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray, scale_actions: bool
                  ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Re-simulated (next obs [n, o], {task: rewards [n]}) of the transitions ending at ``rows``:
     from physics row r - 1 (same episode: r is never an episode's first row) with action r."""
     from zsrl_bench.envs.batch import EnvBatch  # noqa: PLC0415 (MuJoCo only when asked)
 
-    envs = EnvBatch(domain, [get_domain(domain).spec.tasks[0]], scale_actions=False)
+    envs = EnvBatch(domain, [get_domain(domain).spec.tasks[0]], scale_actions=scale_actions)
     try:
         raw = dataset.raw
         return envs.resimulate(np.asarray(raw.physics[rows - 1]), np.asarray(raw.actions[rows]))

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.envs import jaco, kitchen, quadruped, walker
+from zsrl_bench.envs import cartpole, cheetah, jaco, kitchen, point_mass_maze, quadruped, walker
 from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardFn
 
 
@@ -50,6 +50,9 @@ DOMAINS: dict[str, Domain] = {
     "quadruped": _domain(quadruped),
     "jaco": _domain(jaco),
     "kitchen": _domain(kitchen),
+    "point_mass_maze": _domain(point_mass_maze),
+    "cheetah": _domain(cheetah),
+    "cartpole": _domain(cartpole),
 }
 
 

@@ -3,7 +3,8 @@
 :class:`EnvBatch` holds E environments of one domain (one per evaluation episode slot). Each
 ``reset(seeds)`` reseeds every environment's task RNG and resets it through dm_control, so an
 episode depends only on its seed: a batch reused across evaluations gives the same episodes as
-fresh environments. For walker, quadruped and jaco, ``step`` skips dm_control's per-step
+fresh environments. For the DMC domains (walker, quadruped, jaco, point_mass_maze, cheetah,
+cartpole), ``step`` skips dm_control's per-step
 Python (TimeStep, observation dicts or composer observables, named indexing, flattening) and
 calls MuJoCo directly, in the order dm_control's ``Physics.step`` does (``mj_step2``, ``mj_step``
 for the remaining substeps, ``mj_step1``; composer: one such step per substep), then reads
@@ -114,11 +115,40 @@ def _jaco(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gat
     return obs, [Gather("site_xpos", np.arange(site * 3, site * 3 + 3))]
 
 
+def _point_mass_maze(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
+    """ExORL's maze: position (qpos), velocity (qvel); reward inputs as
+    ``point_mass_maze.reward_inputs``: the mass's geom position and the controls."""
+    mass = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pointmass")
+    obs = [Gather("qpos", np.arange(model.nq)), Gather("qvel", np.arange(model.nv))]
+    return obs, [Gather("geom_xpos", np.arange(mass * 3, mass * 3 + 3)),
+                 Gather("ctrl", np.arange(model.nu))]
+
+
+def _cheetah(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
+    """dm_control cheetah: qpos without the root's x, qvel; reward inputs as
+    ``cheetah.reward_inputs``."""
+    torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    velocimeter = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, "torso_subtreelinvel")
+    obs = [Gather("qpos", np.arange(1, model.nq)), Gather("qvel", np.arange(model.nv))]
+    return obs, [Gather("sensordata", np.array([model.sensor_adr[velocimeter]])),
+                 Gather("subtree_angmom", np.array([torso * 3 + 1]))]
+
+
+def _cartpole(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
+    """dm_control cartpole (``bounded_position``, velocity): cart position, the pole's xmat zz
+    and xz, qvel; reward inputs as ``cartpole.reward_inputs``."""
+    obs = [Gather("qpos", np.array([0])), Gather("xmat", np.array([2 * 9 + 8, 2 * 9 + 2])),
+           Gather("qvel", np.arange(model.nv))]
+    return obs, [Gather("qpos", np.array([0])), Gather("xmat", np.array([2 * 9 + 8])),
+                 Gather("qvel", np.array([1])), Gather("ctrl", np.array([0]))]
+
+
 # domains whose envs step through MuJoCo directly: {domain: (model, an env) -> (obs, reward
 # inputs)}
 LEAN_DOMAINS: dict[str, Callable[[mujoco.MjModel, DomainEnv],
                                  tuple[list[Gather], list[Gather]]]] = {
-    "walker": _walker, "quadruped": _quadruped, "jaco": _jaco}
+    "walker": _walker, "quadruped": _quadruped, "jaco": _jaco,
+    "point_mass_maze": _point_mass_maze, "cheetah": _cheetah, "cartpole": _cartpole}
 
 
 def _physics_step(model: mujoco.MjModel, data: mujoco.MjData, n: int, rk4: bool) -> None:

@@ -45,6 +45,12 @@ class TrainConfig:
     replicate_unscaled_actions: bool = option(False, "walker, quadruped: evaluate with actions "
                                                      "unscaled and re-simulate the reward set "
                                                      "so, as zero-shot-rl's and BREEZE's code do")
+    replicate_resimulated_rewards: bool = option(False, "label the reward set by re-simulating "
+                                                        "each transition with its stored action "
+                                                        "(the control included), as "
+                                                        "zero-shot-rl's reward inference; "
+                                                        "default: ExORL's relabelling (state "
+                                                        "only)")
     variant: str | None = option(None, "a label for runs that deviate from a cell's defaults: "
                                        "their own folder <algorithm>/<variant>/seed_<seed> and "
                                        "report column")
@@ -101,7 +107,7 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
 
 # the names the trainer knows, kept here (no simulator import) so that dry runs check them;
 # tests/test_hostile_inputs.py keeps them equal to zsrl_bench.envs.DOMAINS and the loaders
-DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen")
+DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen", "point_mass_maze", "cheetah", "cartpole")
 SOURCE_NAMES = ("exorl", "local", "minari", "d4rl")
 _DEVICE = re.compile(r"cpu|cuda(:\d+)?")
 
@@ -128,7 +134,8 @@ def check_train_config(cfg: TrainConfig) -> None:
         raise ConfigError(f"reward_set_seed={cfg.reward_set_seed}: must be null (the run's seed) "
                           f"or an integer >= 0")
     try:
-        check_switches(cfg.domain, cfg.replicate_jaco_top_right, cfg.replicate_unscaled_actions)
+        check_switches(cfg.domain, cfg.replicate_jaco_top_right, cfg.replicate_unscaled_actions,
+                       cfg.replicate_resimulated_rewards)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     if cfg.variant is not None and not _VARIANT.fullmatch(cfg.variant):

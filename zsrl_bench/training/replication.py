@@ -1,4 +1,4 @@
-"""Replication switches: the two places where the code behind the paper's numbers evaluated a
+"""Replication switches: the places where the code behind the paper's numbers evaluated a
 task differently from its definition. Both are off by default (the harness scores the tasks as
 ExORL defines them and as its data were collected); a run turns them on to reproduce a paper
 cell made by that code.
@@ -12,6 +12,13 @@ cell made by that code.
   reward-inference samples are re-simulated through the same unscaled environment
   (``rewards/__init__.py``, ``process_timesteps``). Walker's ranges are [-1, 1], so the switch
   changes walker's numbers only by rounding.
+- ``replicate_resimulated_rewards``: ExORL's ``relable_episode`` labels a stored state with the
+  physics state restored and the control left as the fresh environment has it (zero), while
+  zero-shot-rl's reward inference re-simulates the step with the stored action, so the control is
+  that action. The two differ where a reward reads ``physics.control()`` (point_mass_maze's and
+  cartpole's small-control terms); the default is ExORL's, the dataset's own definition. The
+  switch re-simulates the reward-inference samples (actions scaled, unless
+  ``replicate_unscaled_actions`` is also on).
 
 This module is the one list of which switch applies where; it imports no simulator (the
 options and their checks load without MuJoCo).
@@ -25,14 +32,19 @@ from collections.abc import Sequence
 JACO_TOP_RIGHT_ALIAS = {"reach_top_right": "reach_bottom_right"}
 # domains evaluated without the action-scale wrapper by zero-shot-rl and BREEZE
 UNSCALED_DOMAINS = ("walker", "quadruped")
+# domains whose steps can be re-simulated from stored physics (envs.batch.LEAN_DOMAINS)
+RESIMULATED_DOMAINS = ("walker", "quadruped", "jaco", "point_mass_maze", "cheetah", "cartpole")
 SWITCH_DOMAINS = {"replicate_jaco_top_right": ("jaco",),
-                  "replicate_unscaled_actions": UNSCALED_DOMAINS}
+                  "replicate_unscaled_actions": UNSCALED_DOMAINS,
+                  "replicate_resimulated_rewards": RESIMULATED_DOMAINS}
 
 
-def check_switches(domain: str, jaco_top_right: bool, unscaled_actions: bool) -> None:
+def check_switches(domain: str, jaco_top_right: bool, unscaled_actions: bool,
+                   resimulated_rewards: bool = False) -> None:
     """A switch turned on for a domain it does not apply to gets one line (no silent no-op)."""
     for name, on in (("replicate_jaco_top_right", jaco_top_right),
-                     ("replicate_unscaled_actions", unscaled_actions)):
+                     ("replicate_unscaled_actions", unscaled_actions),
+                     ("replicate_resimulated_rewards", resimulated_rewards)):
         if on and domain not in SWITCH_DOMAINS[name]:
             raise ValueError(f"{name}=true applies to domain "
                              f"{' or '.join(SWITCH_DOMAINS[name])}, not {domain}; set it only "

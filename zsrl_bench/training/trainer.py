@@ -147,7 +147,9 @@ class Trainer:
             self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain,
                                            self.tasks, cfg.reward_set_size, draw,
                                            reward_of=self.reward_of,
-                                           resimulate=cfg.replicate_unscaled_actions)
+                                           resimulate=(cfg.replicate_unscaled_actions
+                                                       or cfg.replicate_resimulated_rewards),
+                                           scale_actions=not cfg.replicate_unscaled_actions)
         self.batch_size = self.algo_cfg.batch_size
 
     def _save_checkpoint(self, step: int) -> None:
