@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from dm_control import suite
 from dm_control.utils.rewards import tolerance
 
@@ -193,3 +194,25 @@ def test_the_exploration_collectors_run_on_the_maze(tmp_path: Path) -> None:
         episode = read_episode(episode_files(path)[0])
         assert episode["observation"].shape == (spec.episode_length + 1, spec.obs_dim), policy
         assert np.abs(episode["action"]).max() <= 1.0
+
+
+def test_maze_z_from_the_goal_state_is_an_option(collected: Path, tmp_path: Path,
+                                                 capsys) -> None:
+    cfg = TrainConfig(algorithm="fb", domain="point_mass_maze", dataset="random", source="local",
+                      seed=0, steps=2, eval_every=2, eval_episodes=1, log_every=2,
+                      tasks=["reach_top_right"], preset="tiny", reward_set_size=200,
+                      progress=False, run_dir=str(tmp_path / "run"), data_root=str(collected),
+                      z_from_goal=True)
+    trainer = Trainer(cfg)
+    trainer.setup()
+    assert trainer.reward_sets == {}
+    goal = trainer.goals["reach_top_right"]
+    assert goal.tolist() == pytest.approx([0.15, 0.15, 0.0, 0.0])
+    z = trainer.infer_z()["reach_top_right"]
+    assert torch.equal(z, trainer.agent.infer_z_from_goal(goal))
+    assert Trainer(cfg).run()["status"] == "finished"
+    capsys.readouterr()
+    code = cli.main(["train", "domain=walker", "z_from_goal=true", f"run_dir={tmp_path / 'w'}"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "z_from_goal=true applies to domain point_mass_maze" \
+        in err[0]

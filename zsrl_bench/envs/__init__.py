@@ -21,8 +21,8 @@ class Domain:
     ``rewards_from_inputs(reward_inputs(physics))``, split so that relabeling can read the few
     inputs [k] of many states and evaluate the rewards once, vectorised over [n, k].
     Goal-conditioned domains (``spec.goal_conditioned``) also give ``goal_observation(task,
-    reference_obs [o]) -> [o]``; ``default_tasks(dataset)`` picks a dataset's evaluation tasks
-    (None: all of ``spec.tasks``).
+    reference_obs [o]) -> [o]``, as does point_mass_maze for its ``z_from_goal`` option;
+    ``default_tasks(dataset)`` picks a dataset's evaluation tasks (None: all of ``spec.tasks``).
     """
 
     spec: DomainSpec

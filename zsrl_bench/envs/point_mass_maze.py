@@ -69,6 +69,12 @@ def model_xml(task: str = SPEC.tasks[0]) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def goal_observation(task: str, reference_obs: np.ndarray | None = None) -> np.ndarray:
+    """The goal observation [4] of ``task``: at its target, at rest (zero-shot-rl's ``GOALS``),
+    for ``z_from_goal=true``; ``reference_obs`` is not needed (the state is fully observed)."""
+    return np.array([*TARGETS[task][:2], 0.0, 0.0], dtype=np.float32)
+
+
 def reward_inputs(physics: Any) -> np.ndarray:
     """[5] what the rewards read: the mass's position (geom_xpos [3]) and the controls [2]."""
     data, model = physics.data, physics.model

@@ -51,6 +51,9 @@ class TrainConfig:
                                                         "zero-shot-rl's reward inference; "
                                                         "default: ExORL's relabelling (state "
                                                         "only)")
+    z_from_goal: bool = option(False, "point_mass_maze: infer each task's z from its goal state "
+                                      "(x, y, 0, 0), as zero-shot-rl does; default: from the "
+                                      "reward-labelled samples")
     variant: str | None = option(None, "a label for runs that deviate from a cell's defaults: "
                                        "their own folder <algorithm>/<variant>/seed_<seed> and "
                                        "report column")
@@ -109,6 +112,7 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
 # tests/test_hostile_inputs.py keeps them equal to zsrl_bench.envs.DOMAINS and the loaders
 DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen", "point_mass_maze", "cheetah", "cartpole")
 SOURCE_NAMES = ("exorl", "local", "minari", "d4rl")
+GOAL_STATE_DOMAINS = ("point_mass_maze",)  # reward domains whose tasks also have a goal state
 _DEVICE = re.compile(r"cpu|cuda(:\d+)?")
 
 
@@ -138,6 +142,9 @@ def check_train_config(cfg: TrainConfig) -> None:
                        cfg.replicate_resimulated_rewards)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    if cfg.z_from_goal and cfg.domain not in GOAL_STATE_DOMAINS:
+        raise ConfigError(f"z_from_goal=true applies to domain {', '.join(GOAL_STATE_DOMAINS)}, "
+                          f"not {cfg.domain} (Kitchen's tasks are goals anyway); drop it there")
     if cfg.variant is not None and not _VARIANT.fullmatch(cfg.variant):
         raise ConfigError(f"variant={cfg.variant!r}: use letters, digits, '_', '-' and '.' "
                           f"(it names a folder), starting with a letter or digit")

@@ -128,17 +128,18 @@ class Trainer:
         raw = load_dataset_raw(cfg.source, cfg.domain, cfg.dataset, data_root(cfg.data_root),
                                self.domain.spec, cfg.max_episodes)
         self.dataset = OfflineDataset(raw, self.device, cfg.subsample)
-        check_sizes(cfg, self.algo_cfg.batch_size, len(self.dataset),
-                    not self.domain.spec.goal_conditioned)
+        by_goal = self.domain.spec.goal_conditioned or cfg.z_from_goal
+        check_sizes(cfg, self.algo_cfg.batch_size, len(self.dataset), not by_goal)
         torch.manual_seed(cfg.seed)
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
                                                 self.dataset.action_dim, self.device, cfg.seed)
         self.agent.prepare(self.dataset)  # what the method needs of the data (most: nothing)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
-        # Goal domains infer z from each task's goal observation (robot part: dataset row 0).
+        # Goal domains (and the maze with z_from_goal) infer z from each task's goal observation
+        # (Kitchen's robot part: dataset row 0).
         self.goals: dict[str, torch.Tensor] = {}
         self.reward_sets = {}
-        if self.domain.spec.goal_conditioned:
+        if by_goal:
             reference = raw.observations[0]
             self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
                                                 device=self.device) for task in self.tasks}
