@@ -60,7 +60,8 @@ def fb_cells(grid_file: Path, results: Path, data_root: Path):
     return [c for c in cells(spec, str(results), str(data_root)) if c.method == "fb"]
 
 
-@pytest.mark.parametrize("grid,count", [("paper_full", 360), ("paper_100k", 240)])
+@pytest.mark.parametrize("grid,count", [("paper_full", 360), ("paper_100k", 240),
+                                        ("zero_shot_rl_full", 240), ("zero_shot_rl_100k", 240)])
 def test_dry_run_prints_one_command_per_cell(grid: str, count: int,
                                              capsys: pytest.CaptureFixture) -> None:
     assert cli.main(["grid", f"grid={grid}", "dry_run=true"]) == 0
@@ -68,8 +69,10 @@ def test_dry_run_prints_one_command_per_cell(grid: str, count: int,
     assert len(lines) == count
     assert all(line.startswith("zsrl train algorithm=") for line in lines)
     assert len(set(lines)) == count
-    if grid == "paper_100k":
+    if grid.endswith("100k"):
         assert all("subsample=100000" in line for line in lines)
+    if grid.startswith("zero_shot_rl"):  # the maze's z from its goal state, as zero-shot-rl
+        assert all(("z_from_goal=true" in line) == ("point_mass_maze" in line) for line in lines)
 
 
 @pytest.mark.parametrize("key,value", [("subsample", "100000"), ("source", "exorl"),
