@@ -55,6 +55,13 @@ def tiny_agent(name: str, seed: int, stats: bool = True) -> Agent:
     return agent
 
 
+def task_z(agent: Agent, batch) -> torch.Tensor:
+    """z [d] for one task: inferred from rewards, or (a single-task reference) named."""
+    if agent.per_task:
+        return agent.z_for_task(agent.tasks[0])
+    return agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
+
+
 def test_every_method_declares_the_contract():
     assert set(METHODS) >= {"fb", "vcfb", "mcfb", "sf_lap", "hilp", "breeze"}
     for name in METHODS:
@@ -126,7 +133,7 @@ def test_save_load_gives_identical_actions_and_next_update(name):
         agent.update(batch)
     restored = tiny_agent(name, seed=99, stats=False)  # statistics must come from the checkpoint
     restored.load_state_dict(roundtrip(agent.state_dict()))
-    z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
+    z = task_z(agent, batch)
     assert z.shape == (agent.z_dim,)
     assert math.isclose(float(z.norm()), math.sqrt(agent.z_dim), rel_tol=1e-4)
     z = z.expand(len(batch), -1)
@@ -163,7 +170,7 @@ def test_checkpoint_from_another_device_loads_weights_and_keeps_fresh_generators
     for p, q in zip(tensors_of(agent.model.state_dict()), tensors_of(restored.model.state_dict()),
                     strict=True):
         assert torch.equal(p, q)
-    z = agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch))).expand(len(batch), -1)
+    z = task_z(agent, batch).expand(len(batch), -1)
     assert restored.act(batch.obs, z).shape == (len(batch), ACTION_DIM)
 
 
@@ -198,7 +205,8 @@ def kitchen_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.parametrize("name", METHODS)
 def test_trains_and_evaluates_on_a_goal_conditioned_domain(name, kitchen_root: Path,
-                                                           tmp_path: Path, monkeypatch):
+                                                           tmp_path: Path, monkeypatch,
+                                                           capsys: pytest.CaptureFixture):
     """Kitchen: z comes from the task's goal (infer_z_from_goal, per step for methods that
     declare goal_z_per_step), not from a reward set."""
     monkeypatch.setenv("HOME", str(tmp_path / "home"))  # no user datasets in the lookup
@@ -209,6 +217,10 @@ def test_trains_and_evaluates_on_a_goal_conditioned_domain(name, kitchen_root: P
                      "source=minari", *preset, "steps=2", "eval_every=2", "log_every=2",
                      "eval_episodes=1", "progress=false", f"run_dir={run}",
                      f"data_root={kitchen_root}"])
+    if registry.get(name).agent_cls.per_task:  # trains on task rewards: refused in one line
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and "tasks are goals without them" in err[-1]
+        return
     assert code == 0
     final = json.loads((run / "final.json").read_text())
     assert list(final["last"]["tasks"]) == ["mixed"]

@@ -114,18 +114,24 @@ class Agent(abc.ABC):
     #: True when the z of a goal depends on the current state (HILP, SF: phi(g) - phi(s)); the
     #: evaluator then calls :meth:`infer_z_from_goal_at` at every step of a goal task
     goal_z_per_step: ClassVar[bool] = False
+    #: True for a single-task reference (CQL, TD3, TD3+BC): it is built with the run's tasks,
+    #: ``Agent(cfg, obs_dim, action_dim, device, seed, tasks=[...])``, trains one learner per
+    #: task on that task's rewards (``Batch.reward`` [N, T], the tasks' order), and acts for a
+    #: task given :meth:`z_for_task`; no reward set is drawn for it
+    per_task: ClassVar[bool] = False
     #: True when :meth:`prepare` computes ``dataset.statistics()`` (a copy of the observations:
     #: the launcher's memory estimate budgets it per worker for such methods only)
     prepare_copies_observations: ClassVar[bool] = False
 
     def __init__(self, cfg: Any, obs_dim: int, action_dim: int, device: str | torch.device,
-                 seed: int) -> None:
+                 seed: int, z_dim: int | None = None) -> None:
         self.cfg = cfg
         self.obs_dim = obs_dim
         self.action_dim = action_dim
         self.device = torch.device(device)
         self.seed = seed
-        self.z_dim = int(cfg.z_dim)
+        # z's width: the config's z_dim, or what the method sets (a per-task agent: its tasks)
+        self.z_dim = int(cfg.z_dim) if z_dim is None else z_dim
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
 
     def build_model(self, build: Callable[[], M]) -> M:
@@ -157,6 +163,10 @@ class Agent(abc.ABC):
     def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
         """z for reaching a goal: goal_obs [o] -> z [d]."""
         return self.model.infer_z_from_goal(goal_obs)
+
+    def z_for_task(self, task: str) -> torch.Tensor:
+        """A single-task reference's z for one of its tasks (``per_task``): which learner acts."""
+        raise NotImplementedError(f"{type(self).__name__} infers z; only per_task agents name it")
 
     @torch.no_grad()
     def infer_z_from_goal_at(self, obs: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor:

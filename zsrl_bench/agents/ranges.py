@@ -65,6 +65,9 @@ FIELD_RANGES: dict[str, Range] = {
     "actor_preprocessor_dims": COUNT, "psi_heads": COUNT, "psi_hidden_dim": COUNT,
     "psi_preprocessor_dims": COUNT, "phi_hidden_dim": COUNT, "phi_hidden_layers": WHOLE,
     "n_uniform_actions": COUNT, "n_policy_actions": COUNT,
+    # the single-task references (TD3, TD3+BC, CQL)
+    "hidden_dim": COUNT, "hidden_layers": COUNT, "lr_critic": POSITIVE, "std_dev": NON_NEGATIVE,
+    "std_dev_clip": NON_NEGATIVE,
     # BREEZE's networks and sampling
     "b_d_model": COUNT, "b_ff_dim": COUNT, "b_heads": COUNT, "b_encoder_layers": WHOLE,
     "b_decoder_layers": WHOLE, "f_blocks": WHOLE, "f_ff_dim": COUNT, "f_head_hidden_dim": COUNT,

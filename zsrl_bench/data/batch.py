@@ -20,6 +20,8 @@ class Batch:
         next_action: [N, a] float32 dataset actions a_{t+1} (for in-sample methods).
         index: [N] int64 row of each transition in the dataset (for goal samplers that need
             episode structure, e.g. HILP's future-state goals).
+        reward: [N, T] float32 rewards r(s_{t+1}) of the run's T tasks, in the run's task order,
+            for single-task methods (``Agent.per_task``); None for reward-free methods.
     """
 
     obs: torch.Tensor
@@ -27,6 +29,7 @@ class Batch:
     next_obs: torch.Tensor
     next_action: torch.Tensor
     index: torch.Tensor
+    reward: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.obs.shape[0]

@@ -230,6 +230,8 @@ class OfflineDataset:
         observations: [R, o] float32, actions: [R, a] float32 (all stored rows).
         rows: [N] int64 next-state row of every usable transition.
         episode_end: [N] int64 last row of each transition's episode (for future-state goals).
+        rewards: [R, T] float32 per-row rewards of T tasks once ``attach_rewards`` was called
+            (single-task methods), else None; batches then carry ``reward`` [N, T].
     """
 
     def __init__(self, raw: RawDataset, device: str | torch.device = "cpu",
@@ -247,6 +249,16 @@ class OfflineDataset:
         self.actions = torch.as_tensor(np.ascontiguousarray(raw.actions), device=self.device)
         self.rows = torch.as_tensor(rows, device=self.device)
         self.episode_end = torch.as_tensor(episode_end, device=self.device)
+        self.rewards: torch.Tensor | None = None
+
+    def attach_rewards(self, rewards: np.ndarray) -> None:
+        """Per-row task rewards [R, T] (row r: the reward of state r, ExORL's layout), so that
+        every batch carries the rewards of its next states."""
+        rewards = np.asarray(rewards, np.float32)
+        if rewards.ndim != 2 or rewards.shape[0] != self.observations.shape[0]:
+            raise ValueError(f"rewards of shape {rewards.shape} for {self.observations.shape[0]} "
+                             f"rows: expected [rows, tasks]")
+        self.rewards = torch.as_tensor(rewards, device=self.device)
 
     def __len__(self) -> int:
         return len(self.rows_np)
@@ -264,7 +276,7 @@ class OfflineDataset:
         row = self.rows[transitions]
         return Batch(obs=self.observations[row - 1], action=self.actions[row],
                      next_obs=self.observations[row], next_action=self.actions[row + 1],
-                     index=row)
+                     index=row, reward=None if self.rewards is None else self.rewards[row])
 
     def sample(self, batch_size: int, generator: torch.Generator) -> Batch:
         """A uniform batch of ``batch_size`` transitions (with replacement), no Python loop."""

@@ -120,3 +120,21 @@ def load_rewards(dataset_path: Path, files: Sequence[Path], task: str) -> np.nda
     if not all(p.is_file() for p in paths):
         return None
     return np.concatenate([np.load(p) for p in paths])
+
+
+def row_rewards(physics: np.ndarray, files: Sequence[Path], dataset_path: Path, domain: str,
+                sources: Sequence[str]) -> np.ndarray:
+    """Every row's reward of each task in ``sources`` [R, T] (a single-task method's training
+    rewards): the task's reward files when ``zsrl relabel`` wrote them, else computed from the
+    stored physics ``physics`` [R, p] as relabelling does (state restored, control zero)."""
+    columns: dict[str, np.ndarray] = {}
+    missing = []
+    for source in dict.fromkeys(sources):
+        stored = load_rewards(dataset_path, files, source)
+        if stored is None:
+            missing.append(source)
+        else:
+            columns[source] = stored
+    if missing:
+        columns.update(PhysicsRewarder(domain)(np.asarray(physics), missing))
+    return np.stack([columns[source] for source in sources], axis=1).astype(np.float32)

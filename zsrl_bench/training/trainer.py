@@ -26,6 +26,7 @@ from zsrl_bench.core.config import ConfigError, build, check_counts, to_dict
 from zsrl_bench.core.errors import RunFailed, UserError, first_line
 from zsrl_bench.core.paths import data_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
+from zsrl_bench.data.relabel import row_rewards
 from zsrl_bench.data.reward_set import reward_sets
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.envs import check_tasks, get_domain
@@ -129,17 +130,29 @@ class Trainer:
                                self.domain.spec, cfg.max_episodes)
         self.dataset = OfflineDataset(raw, self.device, cfg.subsample)
         by_goal = self.domain.spec.goal_conditioned or cfg.z_from_goal
-        check_sizes(cfg, self.algo_cfg.batch_size, len(self.dataset), not by_goal)
+        per_task = self.spec.agent_cls.per_task
+        check_sizes(cfg, self.algo_cfg.batch_size, len(self.dataset), not (by_goal or per_task))
+        if per_task:  # a single-task reference: one learner per task, on that task's rewards
+            if self.domain.spec.goal_conditioned:
+                raise UserError(f"{cfg.algorithm} trains on task rewards; domain {cfg.domain}'s "
+                                f"tasks are goals without them: use a DMC domain")
+            self.dataset.attach_rewards(row_rewards(
+                raw.physics, raw.files, self.dataset_path, cfg.domain,
+                [self.reward_of[task] for task in self.tasks]))
         torch.manual_seed(cfg.seed)
+        extra = {"tasks": list(self.tasks)} if per_task else {}
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
-                                                self.dataset.action_dim, self.device, cfg.seed)
+                                                self.dataset.action_dim, self.device, cfg.seed,
+                                                **extra)
         self.agent.prepare(self.dataset)  # what the method needs of the data (most: nothing)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         # Goal domains (and the maze with z_from_goal) infer z from each task's goal observation
         # (Kitchen's robot part: dataset row 0).
         self.goals: dict[str, torch.Tensor] = {}
         self.reward_sets = {}
-        if by_goal:
+        if per_task:
+            pass  # z names the task's learner (z_for_task): no reward set to draw
+        elif by_goal:
             reference = raw.observations[0]
             self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
                                                 device=self.device) for task in self.tasks}
@@ -187,6 +200,8 @@ class Trainer:
                               scale_actions=not self.cfg.replicate_unscaled_actions)
 
     def infer_z(self) -> dict[str, torch.Tensor]:
+        if self.spec.agent_cls.per_task:
+            return {task: self.agent.z_for_task(task) for task in self.tasks}
         if self.goals:
             return {task: self.agent.infer_z_from_goal(goal) for task, goal in self.goals.items()}
         return {task: self.agent.infer_z_from_rewards(obs, rewards)
