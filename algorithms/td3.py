@@ -85,9 +85,11 @@ class TD3Agent(SingleTaskAgent):
         width, depth = cfg.hidden_dim, cfg.hidden_layers
 
         def build() -> tuple[TaskPolicies, nn.ModuleList]:  # one seeded stream: actors, critics
-            actors = TaskPolicies([TD3Actor(obs_dim, action_dim, width, depth) for _ in tasks])
-            return actors, nn.ModuleList(DoubleQ(obs_dim, action_dim, width, depth, True)
-                                         for _ in tasks)
+            actors = TaskPolicies([self.init_network(TD3Actor(obs_dim, action_dim, width, depth))
+                                   for _ in tasks])
+            return actors, nn.ModuleList(
+                self.init_network(DoubleQ(obs_dim, action_dim, width, depth, True))
+                for _ in tasks)
 
         policies, critics = build_seeded(seed, build)
         self.model = policies.to(self.device)
@@ -98,6 +100,16 @@ class TD3Agent(SingleTaskAgent):
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr_critic)
 
     state_attributes = ("model", "critics", "critic_targets", "actor_opt", "critic_opt")
+
+    def init_network(self, network: nn.Module) -> nn.Module:
+        """Hook: a network's initialisation; TD3 keeps PyTorch's default, as its reference."""
+        return network
+
+    def actor_objective(self, q: torch.Tensor, mean_action: torch.Tensor,
+                        batch: Batch) -> torch.Tensor:
+        """Hook: one task's actor loss from q = min_k Q_k(s, a~) [N] at the noisy action and
+        the actor's mean action [N, a]. TD3: -mean q."""
+        return -q.mean()
 
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         cfg, rewards = self.cfg, self.task_rewards(batch)  # rewards [N, T]
@@ -118,9 +130,11 @@ class TD3Agent(SingleTaskAgent):
 
         actor_losses = []
         for t in range(len(self.tasks)):
-            action = clipped_gaussian_sample(actors[t](batch.obs), cfg.std_dev, cfg.std_dev_clip,
+            mean_action = actors[t](batch.obs)
+            action = clipped_gaussian_sample(mean_action, cfg.std_dev, cfg.std_dev_clip,
                                              self.generator)
-            actor_losses.append(-critics[t](batch.obs, action).min(0).values.mean())
+            q = critics[t](batch.obs, action).min(0).values
+            actor_losses.append(self.actor_objective(q, mean_action, batch))
         self.actor_opt.zero_grad(set_to_none=True)
         params = list(self.model.parameters())
         torch.stack(actor_losses).sum().backward(inputs=params)  # the critics do not step

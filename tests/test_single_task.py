@@ -38,7 +38,7 @@ def config(name: str, root: Path, run: Path, **values) -> TrainConfig:
 
 
 def test_the_shipped_references_are_single_task() -> None:
-    assert {"td3"} <= set(SINGLE_TASK)
+    assert {"td3", "td3_bc"} <= set(SINGLE_TASK)
 
 
 @pytest.mark.parametrize("name", SINGLE_TASK)
@@ -113,3 +113,16 @@ def test_resume_after_interruption_matches_uninterrupted(name: str, walker_root:
         b = [r.split(",")[:-1] for r in (cut / file).read_text().splitlines()]
         assert a == b if file == "train.csv" else (full / file).read_text() == (
             cut / file).read_text()
+
+
+def test_td3_bc_adds_behaviour_cloning_and_orthogonal_init() -> None:
+    from algorithms.td3_bc import TD3BCAgent, TD3BCConfig
+
+    agent = TD3BCAgent(dataclasses.replace(TD3BCConfig(), hidden_dim=16), OBS_DIM, 2, "cpu", 0)
+    weight = agent.model.policies[0].trunk[3].weight.detach()  # the 16 x 16 hidden layer
+    torch.testing.assert_close(weight @ weight.T, torch.eye(16), atol=1e-5, rtol=0)
+    assert not agent.critics[0].q1[0].bias.detach().any()
+    batch = make_batch(8)
+    q, mean = torch.tensor([1.0, -3.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0]), torch.zeros(8, 2)
+    expected = -(2.5 / 1.0) * q.mean() + (batch.action ** 2).mean()  # |q| averages to 1
+    assert torch.isclose(agent.actor_objective(q, mean, batch), expected)
