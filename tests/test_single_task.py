@@ -38,7 +38,7 @@ def config(name: str, root: Path, run: Path, **values) -> TrainConfig:
 
 
 def test_the_shipped_references_are_single_task() -> None:
-    assert {"td3", "td3_bc"} <= set(SINGLE_TASK)
+    assert {"cql", "td3", "td3_bc"} <= set(SINGLE_TASK)
 
 
 @pytest.mark.parametrize("name", SINGLE_TASK)
@@ -75,10 +75,13 @@ def test_each_environment_acts_with_its_own_task_learner(name: str) -> None:
 
 @pytest.mark.parametrize("name", SINGLE_TASK)
 def test_a_constant_reward_gives_its_discounted_value(name: str) -> None:
-    """r = 1 everywhere, gamma = 0.5: every learner's Q moves to 1 / (1 - gamma) = 2."""
+    """r = 1 everywhere, gamma = 0.5: every learner's Q moves to 1 / (1 - gamma) = 2 (CQL
+    with its entropy bonus and conservative penalty off, which move the fixed point)."""
     spec = registry.get(name)
+    plain_td = {"cql": {"init_temperature": 1e-8, "learnable_temperature": False,
+                        "cql_alpha": 0.0}}.get(name, {})
     cfg = dataclasses.replace(spec.config_cls(), **spec.config_cls.PRESETS["tiny"], gamma=0.5,
-                              lr_critic=3e-3, tau=0.1)
+                              lr_critic=3e-3, tau=0.1, **plain_td)
     agent = spec.agent_cls(cfg, OBS_DIM, 2, "cpu", 0, tasks=["a", "b"])
     batch = dataclasses.replace(make_batch(64), reward=torch.ones(64, 2))
     for _ in range(400):
@@ -126,3 +129,24 @@ def test_td3_bc_adds_behaviour_cloning_and_orthogonal_init() -> None:
     q, mean = torch.tensor([1.0, -3.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.0]), torch.zeros(8, 2)
     expected = -(2.5 / 1.0) * q.mean() + (batch.action ** 2).mean()  # |q| averages to 1
     assert torch.isclose(agent.actor_objective(q, mean, batch), expected)
+
+
+def test_cql_penalises_actions_outside_the_data() -> None:
+    """The conservative penalty pushes Q down at actions the batch does not hold: on one fixed
+    batch, Q(dataset actions) - Q(uniform actions) grows with cql_alpha from about 0."""
+    from algorithms.cql import CQLAgent, CQLConfig
+
+    batch, others = make_batch(64), torch.rand(64, 2, generator=torch.Generator().manual_seed(1))
+
+    def gap(cql_alpha: float) -> float:
+        cfg = dataclasses.replace(CQLConfig(), **CQLConfig.PRESETS["tiny"], cql_alpha=cql_alpha,
+                                  lr_critic=1e-3)
+        agent = CQLAgent(cfg, OBS_DIM, 2, "cpu", 0)
+        for _ in range(150):
+            agent.update(batch)
+        with torch.no_grad():
+            q = agent.critics[0]
+            return float(q(batch.obs, batch.action).mean() - q(batch.obs, others * 2 - 1).mean())
+
+    plain, conservative = gap(0.0), gap(5.0)
+    assert abs(plain) < 0.05 and conservative > 0.15, (plain, conservative)
