@@ -101,7 +101,9 @@ def plot_aggregate_iqm(aggregates: Mapping[str, pd.DataFrame], stem: str | Path,
 
 
 def plot_performance_profiles(profiles: Mapping[str, pd.DataFrame], stem: str | Path,
-                              title: str = "") -> pd.DataFrame:
+                              title: str = "",
+                              xlabel: str = r"normalised score $\tau$ (return / max return)"
+                              ) -> pd.DataFrame:
     """{protocol: performance_profiles frame} -> one line per method with its CI band."""
     data = pd.concat([f.assign(protocol=p) for p, f in profiles.items()], ignore_index=True)
     methods = ordered(data["method"], "method")
@@ -117,7 +119,7 @@ def plot_performance_profiles(profiles: Mapping[str, pd.DataFrame], stem: str | 
             ax.fill_between(line["tau"], line["ci_low"], line["ci_high"], color=colors[m],
                             alpha=0.2, lw=0)
         ax.set_title(PANEL_TITLES[protocol], fontsize=10)
-        ax.set_xlabel(r"normalised score $\tau$ (return / max return)")
+        ax.set_xlabel(xlabel)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel(r"fraction of runs $\times$ tasks with score $> \tau$")

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import base64
 import csv
+import dataclasses
 import html
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,8 @@ FIGURE_CAPTIONS = {
                      f"return, with 95 % stratified-bootstrap CIs; {PANELS}.",
     "profiles": "Performance profiles: fraction of runs × tasks whose normalised score exceeds "
                 f"τ, with 95 % CI bands; {PANELS}.",
+    "reference": "The same aggregates and profiles with each per-task score divided by the "
+                 f"reference method's (1 = its score; zero-shot-rl's Figure 2); {PANELS}.",
     "poi": f"Probability of improvement P(X > Y) per pair of methods, with 95 % CIs; {PANELS}.",
     "curves": "Learning curves: domain score vs updates at every evaluation (no protocol "
               "selection), seed mean ± std, a subplot per dataset.",
@@ -88,6 +91,9 @@ class Page:
     curve_reps: int
     seed: int
     comparison: pd.DataFrame | None = None  # tables.paper_comparison (None: no section)
+    reference: str | None = None  # the method the per-task ratios are to (None: no ratios)
+    # {regime: {protocol: aggregate_iqm of the ratios to the reference}}
+    reference_aggregates: Mapping[str, Mapping[str, pd.DataFrame]] = field(default_factory=dict)
 
 
 def write_html(page: Page) -> Path:
@@ -222,9 +228,11 @@ def _paper_table(page: Page, regime: str, protocol: str, per_task: bool) -> str:
     return _table(name, caption, head, body, protocol)
 
 
-def _aggregate_table(page: Page, regime: str) -> str:
-    """IQM [95 % CI] per method and protocol, as in report.md."""
-    frames = {p: page.aggregates[regime][p].set_index("method") for p in PROTOCOLS}
+def _aggregate_table(page: Page, regime: str, reference: bool = False) -> str:
+    """IQM [95 % CI] per method and protocol, as in report.md (``reference``: of the ratios
+    to the reference method)."""
+    source = page.reference_aggregates if reference else page.aggregates
+    frames = {p: source[regime][p].set_index("method") for p in PROTOCOLS}
     if all(f.empty for f in frames.values()):
         return ("<p>No (domain, dataset, task) is shared by every method of this regime, so "
                 "there are no aggregates.</p>")
@@ -235,10 +243,13 @@ def _aggregate_table(page: Page, regime: str) -> str:
                  for f in frames.values()]
         r = next(f.loc[method] for f in frames.values() if method in f.index)
         rows.append([tables.display_method(method), *texts, int(r["runs"]), int(r["tasks"])])
-    caption = Html(f"<b>Aggregate IQM, regime {_esc(regime)}</b> (normalised scores, 95 % CIs, "
+    what = (f"per-task scores / {_esc(tables.display_method(str(page.reference)))}'s"
+            if reference else "normalised scores")
+    caption = Html(f"<b>Aggregate IQM, regime {_esc(regime)}</b> ({what}, 95 % CIs, "
                    f"{page.reps} bootstrap reps). Columns: {_badge('best')}; {_badge('last')}.")
     head = ["Method", "IQM, best [95 % CI]", "IQM, last [95 % CI]", "runs", "tasks"]
-    return _table(f"aggregate_iqm_{regime}", caption, head, rows, "best last")
+    name = f"aggregate_iqm_{regime}" + (f"_vs_{page.reference}" if reference else "")
+    return _table(name, caption, head, rows, "best last")
 
 
 def _figure(page: Page, name: str, kind: str) -> str:
@@ -260,7 +271,16 @@ def _regime(page: Page, regime: str) -> str:
              f"({_esc(regime_data(regime))})</h2>", "<h3>Domain scores</h3>"]
     parts += [_paper_table(page, regime, p, False) for p in PROTOCOLS]
     parts += ["<h3>Aggregates (rliable)</h3>", _aggregate_table(page, regime)]
-    parts += _figures(page, regime, ("aggregate_iqm", "profiles", "poi"))
+    plain = [n for n in page.figures if not n.endswith(f"_vs_{page.reference}")]
+    parts += _figures(dataclasses.replace(page, figures=plain), regime,
+                      ("aggregate_iqm", "profiles", "poi"))
+    if regime in page.reference_aggregates:
+        shown = _esc(tables.display_method(str(page.reference)))
+        parts += [f"<h3>Normalised by {shown} (per task)</h3>",
+                  _aggregate_table(page, regime, reference=True)]
+        parts += [_figure(page, f"{kind}_{regime}_vs_{page.reference}", "reference")
+                  for kind in ("aggregate_iqm", "profiles")
+                  if f"{kind}_{regime}_vs_{page.reference}" in page.figures]
     parts += ["<h3>Learning curves</h3>", *_figures(page, regime, ("curves",))]
     values = _figures(page, regime, ("values",))
     parts += ["<h3>M and Q distributions (paper Figure 1)</h3>",

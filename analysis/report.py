@@ -17,6 +17,7 @@ from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from analysis import figures, html_page, like_for_like, scores, tables
@@ -46,6 +47,9 @@ class _Progress:
                   flush=True)
 
 
+REFERENCE_TAUS = np.linspace(0.0, 2.0, 81)  # profiles w.r.t. a reference: 1 = its score
+
+
 def _rel(path: Path, out: Path) -> str:
     return path.relative_to(out).as_posix()
 
@@ -59,14 +63,17 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
                  out_dir: str | os.PathLike | None = None, cells: Collection[Cell] | None = None,
                  reps: int = 50_000, progress: bool = True, *, curve_reps: int | None = None,
                  seed: int = 0, include_failed: bool = False,
-                 max_returns: dict[str, float] | None = None) -> dict[str, Any]:
+                 max_returns: dict[str, float] | None = None,
+                 reference: str | None = None) -> dict[str, Any]:
     """Write the report of the runs under ``<results_root>/runs/`` (see module doc).
 
     cells: the (method, domain, dataset, regime, seed) the grid defines; None = every run found.
     reps: bootstrap reps of the aggregate-IQM CIs; curve_reps (default min(reps, 2000), as
     rliable's examples) those of performance profiles and probability of improvement; seed fixes
     every bootstrap. max_returns: {domain: max return} for normalising (default: episode
-    length, i.e. 1000 walker/quadruped, 250 jaco).
+    length, i.e. 1000 walker/quadruped, 250 jaco). reference: a method whose per-task scores
+    the others are also normalised by (zero-shot-rl's Figure 2, w.r.t. single-task CQL):
+    aggregates and profiles ``*_<regime>_vs_<reference>``; None: none.
     Returns {"out_dir", "report" (report.md), "html" (report.html), "files", "runs", "cells",
     "curves", "aggregates", "profiles", "poi", "matrices", "figures", "missing", "timings"}.
     """
@@ -130,8 +137,11 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     profiles: dict[str, dict[str, pd.DataFrame]] = {}
     poi: dict[str, dict[str, pd.DataFrame]] = {}
     matrices: dict[str, dict[str, scores.Matrices]] = {}
+    by_reference: dict[str, dict[str, dict[str, Any]]] = {}  # {regime: {kind: {protocol: ..}}}
     for regime in regimes:
         aggregates[regime], profiles[regime], poi[regime], matrices[regime] = {}, {}, {}, {}
+        normalised: dict[str, dict[str, Any]] = {"aggregates": {}, "profiles": {},
+                                                 "matrices": {}}
         for protocol in PROTOCOLS:
             m = scores.score_matrices(task_scores, regime, protocol, methods, max_returns)
             matrices[regime][protocol] = m
@@ -139,11 +149,24 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
             profiles[regime][protocol] = scores.performance_profiles(m.scores, reps=curve_reps,
                                                                      seed=seed)
             poi[regime][protocol] = scores.probability_of_improvement(m.scores, curve_reps, seed)
-        for name, parts in (("aggregate_iqm", aggregates), ("profiles", profiles),
-                            ("poi", poi)):
-            frame = pd.concat([f.assign(protocol=p) for p, f in parts[regime].items()],
+            if reference is not None and reference in m.scores:
+                ratio = scores.reference_normalised(m, reference)
+                normalised["matrices"][protocol] = ratio
+                normalised["aggregates"][protocol] = scores.aggregate_iqm(ratio.scores, reps,
+                                                                          seed)
+                normalised["profiles"][protocol] = scores.performance_profiles(
+                    ratio.scores, REFERENCE_TAUS, reps=curve_reps, seed=seed)
+        parts_by_name = [("aggregate_iqm", aggregates[regime]), ("profiles", profiles[regime]),
+                         ("poi", poi[regime])]
+        if normalised["aggregates"]:
+            by_reference[regime] = normalised
+            parts_by_name += [(f"aggregate_iqm_{regime}_vs_{reference}", normalised["aggregates"]),
+                              (f"profiles_{regime}_vs_{reference}", normalised["profiles"])]
+        for name, parts in parts_by_name:
+            frame = pd.concat([f.assign(protocol=p) for p, f in parts.items()],
                               ignore_index=True)
-            path = out / "tables" / f"{name}_{regime}.csv"
+            stem = name if name.endswith(f"_vs_{reference}") else f"{name}_{regime}"
+            path = out / "tables" / f"{stem}.csv"
             write_text(path, frame.to_csv(index=False, lineterminator="\n"))
             files.append(path)
         log(f"rliable aggregates for {regime} ({reps} reps; profiles/PoI {curve_reps} reps)")
@@ -162,6 +185,16 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         drawn[f"profiles_{regime}"] = figures.plot_performance_profiles(
             profiles[regime], fig_dir / f"profiles_{regime}",
             f"Performance profiles, regime {regime}")
+        if regime in by_reference:
+            shown = tables.display_method(str(reference))
+            drawn[f"aggregate_iqm_{regime}_vs_{reference}"] = figures.plot_aggregate_iqm(
+                by_reference[regime]["aggregates"],
+                fig_dir / f"aggregate_iqm_{regime}_vs_{reference}",
+                f"Aggregate IQM, regime {regime}, normalised by {shown} per task")
+            drawn[f"profiles_{regime}_vs_{reference}"] = figures.plot_performance_profiles(
+                by_reference[regime]["profiles"], fig_dir / f"profiles_{regime}_vs_{reference}",
+                f"Performance profiles, regime {regime}, w.r.t. {shown}",
+                xlabel=rf"score $\tau$ (IQM / {shown}'s, per task)")
         poi_data = figures.plot_probability_of_improvement(
             poi[regime], fig_dir / f"poi_{regime}",
             f"Probability of improvement, regime {regime}")
@@ -184,7 +217,7 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     write_text(report, _report_md(out, grid_name, root, runs, used, missing, cell_table,
                                   aggregates, matrices, drawn, regimes, methods, reps,
                                   curve_reps, seed, include_failed, comparison,
-                                  len(store.set_aside)))
+                                  len(store.set_aside), reference, by_reference))
     files.append(report)
     tick = time.perf_counter()
     page = html_page.write_html(html_page.Page(
@@ -196,7 +229,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         max_returns={d: (max_returns or {}).get(d) or scores.max_return(d)
                      for d in tables.ordered(used["domain"].astype(str), "domain")},
         reps=reps, curve_reps=curve_reps, seed=seed,
-        comparison=comparison))
+        comparison=comparison, reference=reference,
+        reference_aggregates={r: v["aggregates"] for r, v in by_reference.items()}))
     files.append(page)
     timings["html"] = time.perf_counter() - tick
     _remove_stale(out, files)
@@ -206,7 +240,7 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
             "runs": runs,
             "cells": cell_table, "curves": curves, "aggregates": aggregates,
             "profiles": profiles, "poi": poi, "matrices": matrices, "figures": drawn,
-            "missing": missing, "timings": timings}
+            "missing": missing, "timings": timings, "by_reference": by_reference}
 
 
 def _remove_stale(out: Path, files: list[Path]) -> None:
@@ -318,7 +352,9 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
                aggregates: dict[str, dict[str, pd.DataFrame]],
                matrices: dict[str, dict[str, scores.Matrices]], drawn: dict[str, Any],
                regimes: list[str], methods: list[str], reps: int, curve_reps: int, seed: int,
-               include_failed: bool, comparison: pd.DataFrame, set_aside: int) -> str:
+               include_failed: bool, comparison: pd.DataFrame, set_aside: int,
+               reference: str | None = None,
+               by_reference: dict[str, dict[str, dict[str, Any]]] | None = None) -> str:
     lines = [f"# Report: {grid}", "",
              f"Generated {now()} from `{root / 'runs'}` by `analysis.build_report`. Methods: "
              f"{', '.join(tables.display_method(m) for m in methods)}.", "",
@@ -355,7 +391,27 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
         lines += [f"CSV: {_links(out, out / 'tables' / f'aggregate_iqm_{regime}', ('csv',))} "
                   f"(IQM), {_links(out, out / 'tables' / f'profiles_{regime}', ('csv',))} "
                   f"(profiles), {_links(out, out / 'tables' / f'poi_{regime}', ('csv',))} "
-                  "(probability of improvement)", "", "### Learning curves", ""]
+                  "(probability of improvement)", ""]
+        if reference is not None and regime in (by_reference or {}):
+            shown = tables.display_method(reference)
+            normalised = by_reference[regime]
+            lines += [f"### Normalised by {shown} (zero-shot-rl's Figure 2)", "",
+                      f"Each method's per-task IQM divided by {shown}'s mean over its seeds on "
+                      f"the same (domain, dataset, task), then aggregated as above (1 = "
+                      f"{shown}'s score).", ""]
+            lines += _aggregate_md(normalised["aggregates"], normalised["matrices"]) + [""]
+            unscored = {p: m.unscored for p, m in normalised["matrices"].items() if m.unscored}
+            if unscored:
+                lines += [f"- tasks left out because {shown} scores 0 there: " + ", ".join(
+                    f"{p} {n}" for p, n in unscored.items()), ""]
+            for name in (f"aggregate_iqm_{regime}_vs_{reference}",
+                         f"profiles_{regime}_vs_{reference}"):
+                if name in drawn:
+                    stem = out / "figures" / name
+                    lines += [f"![{name}]({_rel(stem.with_suffix('.png'), out)}) "
+                              f"({_links(out, stem, ('pdf',))}); CSV: "
+                              f"{_links(out, out / 'tables' / name, ('csv',))}", ""]
+        lines += ["### Learning curves", ""]
         for name in [k for k in drawn if k.startswith(f"curves_{regime}_")]:
             stem = out / "figures" / name
             lines += [f"![{name}]({_rel(stem.with_suffix('.png'), out)}) "

@@ -202,6 +202,8 @@ class Matrices:
     runs: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
     left_out: dict[str, int] = field(default_factory=dict)
+    reference: str | None = None  # scores are ratios to this method's (reference_normalised)
+    unscored: int = 0  # tasks left out because the reference scores 0 there
 
 
 def score_matrices(tasks: pd.DataFrame, regime: str, protocol: str,
@@ -240,6 +242,26 @@ def score_matrices(tasks: pd.DataFrame, regime: str, protocol: str,
         out.runs[m] = n
         out.dropped[m] = int((seeds - n).sum())
         out.left_out[m] = len(have[m]) - len(common)
+    return out
+
+
+def reference_normalised(matrices: Matrices, reference: str) -> Matrices:
+    """Every other method's scores divided, task by task, by the reference method's mean over
+    its runs: performance with respect to a single-task agent, as zero-shot-rl's Figure 2 (w.r.t.
+    CQL). [runs, tasks] -> [runs, tasks kept]; a task the reference scores 0 on is left out (no
+    ratio to nothing; ``unscored`` counts them). Empty when the reference has no scores."""
+    if reference not in matrices.scores:
+        return Matrices({}, [], reference=reference)
+    base = matrices.scores[reference].mean(axis=0)  # [tasks]
+    keep = base > 1e-12
+    out = Matrices({}, [t for t, k in zip(matrices.tasks, keep, strict=True) if k],
+                   reference=reference, unscored=int((~keep).sum()))
+    for method, values in matrices.scores.items():
+        if method != reference:
+            out.scores[method] = values[:, keep] / base[keep]
+            out.runs[method] = matrices.runs.get(method, values.shape[0])
+            out.dropped[method] = matrices.dropped.get(method, 0)
+            out.left_out[method] = matrices.left_out.get(method, 0)
     return out
 
 

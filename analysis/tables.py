@@ -79,9 +79,13 @@ def sort_paper(frame: pd.DataFrame, columns: Sequence[str]) -> pd.DataFrame:
     return ranked.drop(columns=list(ranks)).reset_index(drop=True)
 
 
+# methods the paper does not report, by their usual names (the single-task references)
+OTHER_NAMES = {"cql": "CQL", "td3": "TD3", "td3_bc": "TD3+BC"}
+
+
 def display_method(name: str) -> str:
     """``FB``, ``SF-LAP``; a variant as ``FB [paper_code]``."""
-    names = {method_id(d): d for d in dict.fromkeys(paper_results()["method"])}
+    names = {**OTHER_NAMES, **{method_id(d): d for d in dict.fromkeys(paper_results()["method"])}}
     base = base_method(name)
     shown = names.get(base, base)
     return f"{shown} [{name[len(base) + 1:-1]}]" if name != base else shown

@@ -325,6 +325,10 @@ def test_status_and_report_read_records_without_torch(tmp_path: Path, data_root:
                           cwd=Path(__file__).resolve().parents[1], timeout=300)
     assert "finished" in done.stdout and "one-page report" in done.stdout, done.stderr
     assert "EXIT [0, 0] TORCH False" in done.stdout, done.stdout + done.stderr
+    capsys.readouterr()
+    assert cli.main(["report", f"grid={grid}", f"results_root={results}", "reference=cql"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "reference=cql: not a method of grid truth (fb)" in err[0]
     # what a cell states is checked without the method's code ...
     text = grid.read_text().replace("  preset: tiny\n", "  preset: tiny\n  agent: {lr_f: 0.5}\n")
     grid.write_text(text)

@@ -156,3 +156,39 @@ def test_report_without_runs(tmp_path: Path) -> None:
     with pytest.raises(UserError, match=r"none of the 1 runs .*\(1 failed; failed runs are left"):
         build_report(tmp_path, "failed", progress=False)
 
+
+
+def test_scores_normalised_by_a_reference_method(tmp_path: Path) -> None:
+    """zero-shot-rl's Figure 2: every method's per-task IQM over CQL's seed mean on the same
+    task; the reference itself and tasks where it scores 0 are left out."""
+    from rliable import metrics
+
+    tasks = ["stand", "walk", "run", "flip"]
+    level = {"cql": [400.0, 200.0, 100.0, 0.0], "fb": [200.0, 300.0, 50.0, 10.0],
+             "sf_lap": [100.0, 100.0, 100.0, 5.0]}
+    for method, values in level.items():
+        for seed in (0, 1):
+            write_run(tmp_path, method, "walker", "rnd", seed, [10],
+                      lambda i, step, task, v=values, s=seed: [v[tasks.index(task)] + 20 * s] * 4)
+    out = build_report(tmp_path, "ref", reps=200, progress=False, reference="cql")
+    ratio = out["by_reference"]["full"]["matrices"]["best"]
+    assert set(ratio.scores) == {"fb", "sf_lap"} and ratio.unscored == 0
+    cql_mean = np.array([410.0, 210.0, 110.0, 10.0])  # seeds 0 and 1: +0 and +20
+    fb = np.array([[200.0, 300.0, 50.0, 10.0], [220.0, 320.0, 70.0, 30.0]]) / cql_mean
+    order = [tasks.index(task) for _, _, task in ratio.tasks]  # the matrix's columns are sorted
+    fb = fb[:, order]
+    np.testing.assert_allclose(ratio.scores["fb"], fb, rtol=1e-9)
+    frame = out["by_reference"]["full"]["aggregates"]["best"].set_index("method")
+    assert frame.loc["fb", "iqm"] == pytest.approx(metrics.aggregate_iqm(fb))
+    for name in ("aggregate_iqm_full_vs_cql.csv", "profiles_full_vs_cql.csv"):
+        assert (out["out_dir"] / "tables" / name).is_file()
+    assert "aggregate_iqm_full_vs_cql" in out["figures"]
+    text = out["report"].read_text()
+    assert "### Normalised by CQL" in text and "aggregate_iqm_full_vs_cql" in text
+    assert "Normalised by CQL (per task)" in out["html"].read_text()
+    # a task where the reference scores 0 has no ratio
+    zero = scores.reference_normalised(scores.Matrices(
+        {"cql": np.array([[0.5, 0.0]]), "fb": np.array([[0.2, 0.3]])},
+        [("walker", "rnd", "stand"), ("walker", "rnd", "walk")]), "cql")
+    assert zero.unscored == 1 and zero.tasks == [("walker", "rnd", "stand")]
+    np.testing.assert_allclose(zero.scores["fb"], [[0.4]])

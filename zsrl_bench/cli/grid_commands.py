@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from zsrl_bench.core.config import check_counts, option, to_dict
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, data_root_option, results_root, results_root_option
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
 from zsrl_bench.launch.launcher import (
@@ -120,6 +121,9 @@ class ReportConfig:
     grid: str = option("demo", GRID_HELP)
     results_root: str | None = results_root_option()
     reps: int = option(50_000, "bootstrap replications of the rliable CIs")
+    reference: str = option("auto", "a method whose per-task scores the others are also "
+                                    "normalised by (zero-shot-rl's Figure 2); auto: cql when "
+                                    "the grid has it; none: no such section")
 
 
 def run_report(cfg: ReportConfig) -> None:
@@ -133,6 +137,17 @@ def run_report(cfg: ReportConfig) -> None:
              f"than the grid (`zsrl status grid={cfg.grid}` lists them)")
     wanted = {(c.method_label, c.domain, c.dataset, c.regime, c.seed, c.config.source)
               for c in all_cells if c not in stale}
-    out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps)
+    labels = {c.method_label for c in all_cells}
+    if cfg.reference == "auto":
+        reference = "cql" if "cql" in labels else None
+    elif cfg.reference == "none":
+        reference = None
+    elif cfg.reference in labels:
+        reference = cfg.reference
+    else:
+        raise UserError(f"reference={cfg.reference}: not a method of grid {spec.name} "
+                        f"({', '.join(sorted(labels))}); or use auto or none")
+    out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps,
+                       reference=reference)
     print(f"report of grid {spec.name}: {out.get('out_dir', '')}")
     print(f"one-page report: {out.get('html', '')}")
