@@ -61,7 +61,7 @@ def fb_cells(grid_file: Path, results: Path, data_root: Path):
 
 
 @pytest.mark.parametrize("grid,count", [("paper_full", 360), ("paper_100k", 240),
-                                        ("zero_shot_rl_full", 240), ("zero_shot_rl_100k", 240)])
+                                        ("zero_shot_rl_full", 300), ("zero_shot_rl_100k", 300)])
 def test_dry_run_prints_one_command_per_cell(grid: str, count: int,
                                              capsys: pytest.CaptureFixture) -> None:
     assert cli.main(["grid", f"grid={grid}", "dry_run=true"]) == 0
@@ -72,7 +72,9 @@ def test_dry_run_prints_one_command_per_cell(grid: str, count: int,
     if grid.endswith("100k"):
         assert all("subsample=100000" in line for line in lines)
     if grid.startswith("zero_shot_rl"):  # the maze's z from its goal state, as zero-shot-rl
-        assert all(("z_from_goal=true" in line) == ("point_mass_maze" in line) for line in lines)
+        maze_zero_shot = [("point_mass_maze" in line and "algorithm=cql" not in line)
+                          for line in lines]
+        assert [("z_from_goal=true" in line) for line in lines] == maze_zero_shot
 
 
 @pytest.mark.parametrize("key,value", [("subsample", "100000"), ("source", "exorl"),
