@@ -25,6 +25,7 @@ from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.data.dataset import OfflineDataset
 from zsrl_bench.data.relabel import PhysicsRewarder, load_rewards
 from zsrl_bench.envs import get_domain
+from zsrl_bench.envs.custom_reward import CustomReward
 
 REWARD_SET_SEED = 0  # the fixed draw's seed (reward_set_seed=0: this project's former rule)
 
@@ -85,3 +86,26 @@ def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray, scale_a
         return envs.resimulate(np.asarray(raw.physics[rows - 1]), np.asarray(raw.actions[rows]))
     finally:
         envs.close()
+
+
+def custom_reward_set(dataset: OfflineDataset, domain: str, reward: CustomReward,
+                      size: int = REWARD_SET_SIZE, seed: int = REWARD_SET_SEED
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(next_obs [n, o], rewards [n]) of a user's reward function on the same rows a shipped
+    task's reward set uses: a physics reward on the stored physics state (restored, derived
+    quantities recomputed, control zero, as relabelling), a transition reward on (s, a, s')."""
+    rows = reward_set_rows(dataset, size, seed)
+    raw = dataset.raw
+    if reward.kind == "physics":
+        physics = get_domain(domain).make_physics()
+        values = []
+        for row in rows:
+            physics.set_state(np.asarray(raw.physics[row], np.float64))
+            physics.forward()
+            values.append(reward.of_physics(physics))
+    else:
+        values = [reward.of_transition(raw.observations[row - 1], raw.actions[row],
+                                       raw.observations[row]) for row in rows]
+    device = dataset.device
+    return (dataset.observations[torch.as_tensor(rows, device=device)],
+            torch.as_tensor(np.asarray(values, np.float32), device=device))

@@ -101,6 +101,10 @@ class EvalConfig:
     data_root: str | None = option(None, "datasets folder; default: the run's")
     eval_workers: int | None = option(None, "threads stepping the environments; default: "
                                             "torch's CPU threads")
+    reward: str | None = option(None, "your own reward, <module>:<function> (a module or a "
+                                      ".py file; f(physics) or f(obs, action, next_obs)): infer "
+                                      "z from it and evaluate with it, in the environment of "
+                                      "tasks[0] (default: the domain's first task)")
 
 
 # options that count something: each must be >= 1 (None allowed where the field is optional)

@@ -17,6 +17,7 @@ from scipy.stats import trim_mean
 
 from zsrl_bench.agents.protocol import Agent
 from zsrl_bench.envs.batch import EnvBatch
+from zsrl_bench.envs.custom_reward import CustomReward
 
 
 def iqm(values: Sequence[float] | np.ndarray) -> float:
@@ -72,7 +73,8 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
              seed: int, step: int, device: torch.device | str = "cpu",
              goal_by_task: dict[str, torch.Tensor] | None = None,
              envs: EnvBatch | None = None,
-             should_stop: Callable[[], None] | None = None) -> list[TaskResult]:
+             should_stop: Callable[[], None] | None = None,
+             reward: CustomReward | None = None) -> list[TaskResult]:
     """Roll out ``episodes`` episodes of each task with the policy pi(., z_task), all at once.
 
     z_by_task: {task: z [d]}. goal_by_task: {task: goal observation [o]} of a goal domain; an
@@ -80,6 +82,8 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
     ``envs``: environments from :func:`make_eval_envs` for these tasks and episodes (built here
     when None); episodes are seeded by (seed, step, task, episode) either way.
     ``should_stop()``, called between environment steps, may raise to stop (a stop signal).
+    ``reward``: a user's reward function scores every step instead of the task's reward (the
+    environments still start as the task's do).
     """
     tasks = list(z_by_task)
     owners = eval_layout(tasks, episodes)
@@ -92,17 +96,20 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
     if goal_by_task and agent.goal_z_per_step:
         goals = torch.stack([goal_by_task[tasks[t]] for t in owners]).to(device)  # [E, o]
     returns = rollout(agent, envs, eval_seeds(tasks, episodes, seed, step), z, device, goals,
-                      should_stop)
+                      should_stop, reward)
     return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
             for t, task in enumerate(tasks)]
 
 
 def rollout(agent: Agent, envs: EnvBatch, seeds: Sequence[int], z: torch.Tensor,
             device: torch.device | str, goals: torch.Tensor | None = None,
-            should_stop: Callable[[], None] | None = None) -> np.ndarray:
+            should_stop: Callable[[], None] | None = None,
+            reward: CustomReward | None = None) -> np.ndarray:
     """Reset ``envs`` with ``seeds`` [E] and step them together until all are done, one
     ``agent.act`` call per step for every active env; returns each env's return [E]. z [E, d];
-    with ``goals`` [E, o], z is recomputed at each step by ``agent.infer_z_from_goal_at``.
+    with ``goals`` [E, o], z is recomputed at each step by ``agent.infer_z_from_goal_at``;
+    with ``reward``, that function scores each step (of the physics after it, or of the
+    transition).
     """
     returns = np.zeros(len(envs))
     obs = envs.reset(seeds)
@@ -115,6 +122,11 @@ def rollout(agent: Agent, envs: EnvBatch, seeds: Sequence[int], z: torch.Tensor,
         z_now = z[idx] if goals is None else agent.infer_z_from_goal_at(obs_now, goals[idx])
         actions = agent.act(obs_now, z_now).cpu().numpy()
         next_obs, rewards, done = envs.step(actions, idx)
+        if reward is not None and reward.kind == "physics":
+            rewards = np.array([reward.of_physics(envs.envs[i].physics) for i in idx])
+        elif reward is not None:
+            rewards = np.array([reward.of_transition(o, a, n) for o, a, n in
+                                zip(obs[idx], actions, next_obs, strict=True)])
         returns[idx] += rewards
         obs[idx] = next_obs
         active[idx] = ~done

@@ -9,6 +9,7 @@ same seed, ends with exactly the numbers of an uninterrupted run.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 import traceback
@@ -27,10 +28,11 @@ from zsrl_bench.core.errors import RunFailed, UserError, first_line
 from zsrl_bench.core.paths import data_root
 from zsrl_bench.data.dataset import OfflineDataset, dataset_fingerprint
 from zsrl_bench.data.relabel import row_rewards
-from zsrl_bench.data.reward_set import reward_sets
+from zsrl_bench.data.reward_set import custom_reward_set, reward_sets
 from zsrl_bench.data.sources import dataset_location, load_dataset_raw
 from zsrl_bench.envs import check_tasks, get_domain
 from zsrl_bench.envs.batch import EnvBatch
+from zsrl_bench.envs.custom_reward import CustomReward, load_reward
 from zsrl_bench.records.lock import RunLock
 from zsrl_bench.records.runs import (
     EVAL_COLUMNS,
@@ -198,6 +200,20 @@ class Trainer:
         return make_eval_envs(self.cfg.domain, tasks, episodes, workers=workers,
                               reward_of=self.reward_of,
                               scale_actions=not self.cfg.replicate_unscaled_actions)
+
+    def infer_z_from_reward(self, reward: CustomReward) -> torch.Tensor:
+        """z [d] of a user's reward function, labelled on the rows a task's reward set uses."""
+        if self.spec.agent_cls.per_task:
+            raise UserError(f"{self.cfg.algorithm} is a single-task reference: it acts for the "
+                            f"tasks it trained on ({', '.join(self.agent.tasks)}), not for a new "
+                            f"reward")
+        if self.domain.spec.goal_conditioned:
+            raise UserError(f"domain {self.cfg.domain}'s tasks are goals: a reward= function "
+                            f"needs a domain whose z comes from rewards")
+        draw = self.cfg.seed if self.cfg.reward_set_seed is None else self.cfg.reward_set_seed
+        next_obs, rewards = custom_reward_set(self.dataset, self.cfg.domain, reward,
+                                              self.cfg.reward_set_size, draw)
+        return self.agent.infer_z_from_rewards(next_obs, rewards)
 
     def infer_z(self) -> dict[str, torch.Tensor]:
         if self.spec.agent_cls.per_task:
@@ -381,34 +397,55 @@ def run_train(cfg: TrainConfig) -> None:
                          f"seed {cfg.seed}, {meta.get('step')} updates -> {trainer.record.path}")
 
 
-def run_eval(cfg: EvalConfig) -> None:
-    """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
-    check_counts(cfg, ("eval_episodes", "eval_workers"))
-    check_device(cfg.device)
-    record = RunRecord(cfg.run_dir)
-    if not cfg.run_dir or not record.checkpoint_path.is_file():
+def saved_train_config(run_dir: str | os.PathLike) -> TrainConfig:
+    """The training options a run directory with a checkpoint was trained with (its
+    config.yaml), pointed at that directory; no checkpoint is a one-line error."""
+    record = RunRecord(run_dir)
+    if not str(run_dir) or not record.checkpoint_path.is_file():
         raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
                         f"trained with `zsrl train`")
     saved = OmegaConf.to_container(OmegaConf.load(record.config_path)["train"])
     train_cfg = build(TrainConfig, with_legacy_values(saved), context=str(record.config_path))
     train_cfg.run_dir = str(record.path)
+    return train_cfg
+
+
+def run_eval(cfg: EvalConfig) -> None:
+    """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
+    check_counts(cfg, ("eval_episodes", "eval_workers"))
+    check_device(cfg.device)
+    record = RunRecord(cfg.run_dir)
+    train_cfg = saved_train_config(cfg.run_dir)
     for key in ("eval_episodes", "device", "data_root"):
         if getattr(cfg, key) is not None:
             setattr(train_cfg, key, getattr(cfg, key))
     if cfg.tasks:
         train_cfg.tasks = cfg.tasks
+    reward = load_reward(cfg.reward) if cfg.reward else None
+    if reward is not None:
+        train_cfg.tasks = [train_cfg.tasks[0] if train_cfg.tasks else
+                           get_domain(train_cfg.domain).spec.tasks[0]]
     trainer = Trainer(train_cfg)
     trainer.setup()
     step = trainer._load_checkpoint()
-    z_by_task = trainer.infer_z()
+    if reward is None:
+        z_by_task = trainer.infer_z()
+        label, out = None, record.path / "reeval" / f"step_{step}.csv"
+    else:
+        z_by_task = {trainer.tasks[0]: trainer.infer_z_from_reward(reward)}
+        label = reward.label
+        out = record.path / "reeval" / f"reward_{label}" / f"step_{step}.csv"
     envs = trainer.make_eval_envs(list(z_by_task), train_cfg.eval_episodes, cfg.eval_workers)
     results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
-                       train_cfg.seed, step, trainer.device, goal_by_task=trainer.goals or None,
-                       envs=envs)
+                       train_cfg.seed, step, trainer.device,
+                       goal_by_task=None if reward else trainer.goals or None, envs=envs,
+                       reward=reward)
+    if label is not None:  # the user's reward, in the environment of the task it ran in
+        results = [TaskResult(label, r.returns) for r in results]
     rows = [{"step": step, "task": r.task, "episode": e, "return": v}
             for r in results for e, v in enumerate(r.returns)]
-    out = record.path / "reeval" / f"step_{step}.csv"
     record.write_rows(out, rows, list(EVAL_COLUMNS))
-    print(f"re-evaluated {record.path} at step {step} -> {out}")
+    where = f" with reward={cfg.reward} (environment of {trainer.tasks[0]})" if reward else ""
+    print(f"re-evaluated {record.path} at step {step}{where} -> {out}")
     for r in results:
         print(f"  {r.task:<20s} IQM {r.iqm:8.1f}  mean {r.mean:8.1f}  ({len(r.returns)} episodes)")
