@@ -265,6 +265,11 @@ def _runs_section(runs: pd.DataFrame, used: pd.DataFrame, missing: list[Cell],
     lines += [f"{len(runs)} run director{'ies' if len(runs) != 1 else 'y'}: "
               + ", ".join(f"{n} {s}" for s, n in counts.items())
               + f"; {len(used)} used in the numbers below. Cells: finished/runs found.", ""]
+    versions = sorted({str(v) for v in used["protocol"]}) if "protocol" in used else []
+    if len(versions) > 1:  # e.g. "2" and "None" (a run from before runs recorded it)
+        lines += [f"These runs record different evaluation protocol versions ("
+                  f"{', '.join(versions)}; None: not recorded, before protocol 2): "
+                  f"CHANGELOG.md says what differs.", ""]
     frame = runs.assign(**{c: runs[c].astype(str) for c in
                            ("method", "domain", "dataset", "regime", "status")})
     for regime in tables.ordered(frame["regime"], "regime"):

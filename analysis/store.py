@@ -16,7 +16,8 @@ The returns table has one row per evaluation episode (a full paper grid: 360 run
     return   float64   undiscounted episode return
 
 The runs table has one row per run: run, method, domain, dataset, regime, seed, source, status,
-step (meta.json: last checkpointed step), steps (config ``train.steps``), error, evals (number of
+step (meta.json: last checkpointed step), steps (config ``train.steps``), error, protocol (the
+evaluation protocol the run recorded; None before runs recorded it), evals (number of
 evaluation steps in eval.csv), last_eval (their largest step), path (absolute).
 """
 
@@ -139,7 +140,7 @@ def _run_row(path: Path, runs_root: Path, meta: dict[str, Any], train: dict[str,
             "seed": int(pick("seed", "seed")), "source": str(pick("source", "source")),
             "status": str(meta.get("status", "unknown")), "step": int(meta.get("step") or 0),
             "steps": None if steps is None else int(steps), "error": meta.get("error"),
-            "path": str(path)}
+            "protocol": meta.get("protocol"), "path": str(path)}
 
 
 def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = None,

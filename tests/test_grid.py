@@ -428,3 +428,15 @@ def test_a_worker_given_a_broken_config_says_so_in_one_line() -> None:
     assert done.returncode == 2
     assert done.stderr.strip().startswith("cell: error: cell config:"), done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_grid_of_another_protocol_is_refused(tmp_path: Path) -> None:
+    from zsrl_bench.records.runs import PROTOCOL_VERSION
+
+    grid = tmp_path / "old.yaml"
+    grid.write_text(TRUTH_GRID.format(steps=4, domain="walker") + "protocol: 1\n")
+    with pytest.raises(UserError, match=r"states protocol 1, this harness runs protocol "
+                                        rf"{PROTOCOL_VERSION} \(CHANGELOG.md"):
+        load_grid(str(grid))
+    for name in ("paper_full", "paper_100k", "demo", "zero_shot_rl_full"):  # shipped: stated
+        assert load_grid(name).protocol == PROTOCOL_VERSION

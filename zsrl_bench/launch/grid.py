@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from zsrl_bench.agents.plugins import declared_names
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.records.runs import method_label
+from zsrl_bench.records.runs import PROTOCOL_VERSION, method_label
 from zsrl_bench.training.config import (
     TrainConfig,
     check_train_config,
@@ -77,6 +77,9 @@ class CellRule:
 @dataclass
 class GridSpec:
     name: str = ""  # grid name (reports go to <results_root>/reports/<name>)
+    # the evaluation protocol its cells were run under (records.runs.PROTOCOL_VERSION; the
+    # CHANGELOG says what each changed); another than this harness's is refused, None: unstated
+    protocol: int | None = None
     methods: list[str] = field(default_factory=list)  # registry names, e.g. [fb, breeze]
     domains: list[str] = field(default_factory=list)  # walker, quadruped, jaco
     datasets: list[str] = field(default_factory=list)  # rnd, aps, proto, diayn, random
@@ -199,6 +202,11 @@ def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
         if not getattr(spec, key):
             raise ConfigError(f"{path}: field {key!r} is empty; list at least one")
     check_option_keys(spec, str(path))
+    if spec.protocol is not None and spec.protocol != PROTOCOL_VERSION:
+        raise ConfigError(f"{path}: the grid states protocol {spec.protocol}, this harness runs "
+                          f"protocol {PROTOCOL_VERSION} (CHANGELOG.md lists what changed); check "
+                          f"its cells against the changes and set protocol: {PROTOCOL_VERSION}, "
+                          f"or run it with a release of protocol {spec.protocol}")
     return spec
 
 

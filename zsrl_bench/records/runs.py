@@ -29,6 +29,12 @@ import yaml
 from zsrl_bench.core.atomic import atomic_open, write_json, write_text
 from zsrl_bench.core.errors import UserError
 
+# The evaluation protocol this harness runs: bumped by every change that makes numbers of one
+# version incomparable with another's (CHANGELOG.md, "Protocol"); grid files state theirs and
+# every run records its own (meta.json ``protocol``). 1: one reward-inference draw (seed 0) for
+# every run; 2: a draw per run from the run's seed, as the reference codes.
+PROTOCOL_VERSION = 2
+
 PACKAGES = ("torch", "numpy", "mujoco", "dm-control", "gymnasium-robotics", "gymnasium", "minari",
             "h5py", "hydra-core", "omegaconf", "submitit", "pandas", "rliable", "matplotlib",
             "zsrl-bench")

@@ -36,6 +36,7 @@ from zsrl_bench.envs.custom_reward import CustomReward, load_reward
 from zsrl_bench.records.lock import RunLock
 from zsrl_bench.records.runs import (
     EVAL_COLUMNS,
+    PROTOCOL_VERSION,
     RunRecord,
     check_run_folder,
     now,
@@ -262,7 +263,8 @@ class Trainer:
         record.write_config(self.yaml)
         record.update_meta(status="running", step=start, algorithm=cfg.algorithm,
                            domain=cfg.domain, dataset=cfg.dataset, source=cfg.source,
-                           regime=regime(cfg), seed=cfg.seed, **source_state(),
+                           regime=regime(cfg), seed=cfg.seed, protocol=PROTOCOL_VERSION,
+                           **source_state(),
                            packages=package_versions(), device=str(self.device),
                            torch_threads=torch.get_num_threads(),
                            dataset_id=dataset_fingerprint(self.dataset.raw),

@@ -5,6 +5,7 @@
 # the paper's networks). Budgets are set per method by its update speed so that every run takes
 # about 1.5 minutes on one core (README: the measured time and margins over the floor).
 name: demo
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [uniform, fb, vcfb, mcfb, sf_lap, hilp, breeze]
 domains: [walker]
 datasets: [rnd]

@@ -4,6 +4,7 @@
 # and with the cut (variant episode_cut), three seeds each (docs/replication.md).
 # 1 method x 2 variants x 3 domains x 1 dataset x 3 seeds = 18 runs of 1M updates (GPU work).
 name: hilp_episode_cut
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [hilp]
 domains: [walker, quadruped, jaco]
 datasets: [rnd]

@@ -3,6 +3,7 @@
 # paper_full_replication.yaml (docs/replication.md). Walker cells are paper_100k's.
 # 4 methods x 3 domains x 4 datasets x 5 seeds = 240 cells (GPU work).
 name: paper_100k_replication
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [fb, vcfb, mcfb, breeze]
 domains: [walker, quadruped, jaco]
 datasets: [rnd, aps, proto, diayn]

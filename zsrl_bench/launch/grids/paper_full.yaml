@@ -4,6 +4,7 @@
 # paper's code made differently the way that code made them.
 # 6 methods x 3 domains x 4 datasets x 5 seeds = 360 runs of 1M updates each (GPU work).
 name: paper_full
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [sf_lap, fb, vcfb, mcfb, hilp, breeze]
 domains: [walker, quadruped, jaco]
 datasets: [rnd, aps, proto, diayn]

@@ -13,6 +13,7 @@
 # 6 methods x 3 domains x 4 datasets x 5 seeds = 360 cells; 100 of them are paper_full's walker
 # cells (GPU work).
 name: paper_full_replication
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [sf_lap, fb, vcfb, mcfb, hilp, breeze]
 domains: [walker, quadruped, jaco]
 datasets: [rnd, aps, proto, diayn]

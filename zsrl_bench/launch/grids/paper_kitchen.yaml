@@ -7,6 +7,7 @@
 # env (source: d4rl reads v0 files instead; see docs/kitchen.md).
 # 3 methods x 1 domain x 2 datasets x 5 seeds = 30 runs of 1M updates each (GPU work).
 name: paper_kitchen
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [fb, hilp, breeze]
 domains: [kitchen]
 datasets: [mixed, partial]

@@ -11,6 +11,7 @@
 # normalises every score by CQL's, task by task (its Figure 2).
 # 5 methods x 4 domains x 3 datasets x 5 seeds = 300 runs of 1M updates each (GPU work).
 name: zero_shot_rl_full
+protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [sf_lap, fb, vcfb, mcfb, cql]
 domains: [walker, quadruped, point_mass_maze, jaco]
 datasets: [rnd, diayn, random]
