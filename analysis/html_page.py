@@ -287,7 +287,39 @@ def _regime(page: Page, regime: str) -> str:
               *(values or ["<p>No diagnostics (diagnostics/step_N.npz) in these runs.</p>"])]
     parts += ["<h3>Per-task scores</h3>", *(_paper_table(page, regime, p, True)
                                             for p in PROTOCOLS)]
+    parts += _rollouts(page, regime)
     return "\n".join(p for p in parts if p)
+
+
+def rollout_videos(run_path: Path) -> tuple[int, list[Path]]:
+    """The latest step's rendered episodes of a run (``zsrl eval video=true``): (step, gifs)."""
+    steps = sorted((int(d.name.removeprefix("step_")), d) for d in (run_path / "videos").glob(
+        "step_*") if d.is_dir() and d.name.removeprefix("step_").isdigit())
+    return (steps[-1][0], sorted(steps[-1][1].glob("*.gif"))) if steps else (0, [])
+
+
+def _rollouts(page: Page, regime: str) -> list[str]:
+    """One rendered episode per task for each cell that has them (its first seed with videos,
+    at that run's latest rendered step)."""
+    runs = page.runs[page.runs["regime"].astype(str) == regime].sort_values("seed")
+    shown, figures = set(), []
+    for row in runs.itertuples():
+        cell = (str(row.method), str(row.domain), str(row.dataset))
+        step, gifs = rollout_videos(Path(row.path))
+        if cell in shown or not gifs:
+            continue
+        shown.add(cell)
+        for gif in gifs:
+            data = base64.b64encode(gif.read_bytes()).decode("ascii")
+            label = (f"{tables.display_method(cell[0])}, {cell[1]}/{cell[2]}, {gif.stem}, "
+                     f"seed {row.seed}, step {step}")
+            figures.append(f'<figure class="rollout"><img alt="{_esc(label)}" '
+                           f'src="data:image/gif;base64,{data}">'
+                           f"<figcaption>{_esc(label)}</figcaption></figure>")
+    if not figures:
+        return []
+    return ["<h3>Rollouts</h3>", "<p>Episode 0 of each task's evaluation, rendered by "
+            "<code>zsrl eval ... video=true</code> (one per method and task).</p>", *figures]
 
 
 def _paper_section(page: Page) -> str:

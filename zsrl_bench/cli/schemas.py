@@ -8,6 +8,8 @@ layers the grid file's Slurm settings under ``slurm``.
 
 from __future__ import annotations
 
+import ctypes.util
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
@@ -114,7 +116,20 @@ def run_train(cmd: TrainCommand) -> None:
     train(cfg)
 
 
+def offscreen_gl_default() -> None:
+    """For rendering without a display: MUJOCO_GL=egl (or osmesa) when that library exists and
+    nothing is set, before MuJoCo is imported (dm_control reads it once, at import)."""
+    if os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY"):
+        return
+    for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if ctypes.util.find_library(library):
+            os.environ["MUJOCO_GL"] = backend
+            return
+
+
 def run_eval(cfg: EvalConfig) -> None:
+    if cfg.video:
+        offscreen_gl_default()
     from zsrl_bench.training.trainer import run_eval as evaluate
 
     evaluate(cfg)

@@ -105,6 +105,9 @@ class EvalConfig:
                                       ".py file; f(physics) or f(obs, action, next_obs)): infer "
                                       "z from it and evaluate with it, in the environment of "
                                       "tasks[0] (default: the domain's first task)")
+    video: bool = option(False, "also render episode 0 of each task to "
+                                "<run_dir>/videos/step_<N>/<task>.gif (offscreen OpenGL: "
+                                "MUJOCO_GL=egl or osmesa)")
 
 
 # options that count something: each must be >= 1 (None allowed where the field is optional)

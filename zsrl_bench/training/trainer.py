@@ -449,5 +449,17 @@ def run_eval(cfg: EvalConfig) -> None:
     record.write_rows(out, rows, list(EVAL_COLUMNS))
     where = f" with reward={cfg.reward} (environment of {trainer.tasks[0]})" if reward else ""
     print(f"re-evaluated {record.path} at step {step}{where} -> {out}")
+    if cfg.video:
+        from zsrl_bench.training.video import NoOffscreenGL, record_videos  # Pillow, GL
+
+        try:
+            videos = record_videos(trainer.agent, train_cfg.domain, z_by_task, train_cfg.seed,
+                                   step, trainer.device, record.path / "videos" / f"step_{step}",
+                                   goal_by_task=None if reward else trainer.goals or None,
+                                   reward_of=trainer.reward_of,
+                                   scale_actions=not train_cfg.replicate_unscaled_actions)
+            print(f"videos: {', '.join(str(p) for p in videos.values())}")
+        except NoOffscreenGL as err:  # the evaluation above is written: say so, exit 0
+            print(f"zsrl eval: {err}", file=sys.stderr)
     for r in results:
         print(f"  {r.task:<20s} IQM {r.iqm:8.1f}  mean {r.mean:8.1f}  ({len(r.returns)} episodes)")
