@@ -101,9 +101,9 @@ def test_hand_written_narrow_observations(capsys, tmp_path, collected):
 
 
 def test_unknown_domain_task_policy(capsys, tmp_path):
-    line = run_cli(capsys, "collect", "domain=cheetah", f"data_root={tmp_path}")
+    line = run_cli(capsys, "collect", "domain=hopper", f"data_root={tmp_path}")
     assert line.startswith("zsrl collect: error: ")
-    assert "'cheetah'" in line and "walker" in line and "quadruped" in line and "jaco" in line
+    assert "'hopper'" in line and "walker" in line and "quadruped" in line and "jaco" in line
     line = run_cli(capsys, "relabel", "domain=walker", "tasks=[stand,backflip]",
                    f"data_root={tmp_path}")
     assert "'backflip'" in line
