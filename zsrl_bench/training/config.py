@@ -54,6 +54,12 @@ class TrainConfig:
     z_from_goal: bool = option(False, "point_mass_maze: infer each task's z from its goal state "
                                       "(x, y, 0, 0), as zero-shot-rl does; default: from the "
                                       "reward-labelled samples")
+    logger: str = option("none", "mirror the run record to none | tensorboard "
+                                 "(<run_dir>/tensorboard) | wandb (<run_dir>/wandb); optional "
+                                 "packages: pip install -e '.[tracking]'")
+    wandb_project: str = option("zsrl-bench", "the W&B project of logger=wandb")
+    wandb_mode: str = option("offline", "logger=wandb: offline (no network; wandb sync "
+                                        "uploads later) | online | disabled")
     variant: str | None = option(None, "a label for runs that deviate from a cell's defaults: "
                                        "their own folder <algorithm>/<variant>/seed_<seed> and "
                                        "report column")
@@ -149,6 +155,10 @@ def check_train_config(cfg: TrainConfig) -> None:
                        cfg.replicate_resimulated_rewards)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    if cfg.logger not in ("none", "tensorboard", "wandb"):
+        raise ConfigError(f"logger={cfg.logger}: use none, tensorboard or wandb")
+    if cfg.wandb_mode not in ("offline", "online", "disabled"):
+        raise ConfigError(f"wandb_mode={cfg.wandb_mode}: use offline, online or disabled")
     if cfg.z_from_goal and cfg.domain not in GOAL_STATE_DOMAINS:
         raise ConfigError(f"z_from_goal=true applies to domain {', '.join(GOAL_STATE_DOMAINS)}, "
                           f"not {cfg.domain} (Kitchen's tasks are goals anyway); drop it there")

@@ -56,6 +56,7 @@ from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
 from zsrl_bench.training.identity import config_difference, config_yaml
 from zsrl_bench.training.replication import reward_tasks
+from zsrl_bench.training.tracking import Tracker, make_tracker
 
 
 def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set: bool) -> None:
@@ -116,6 +117,7 @@ class Trainer:
                                              data_root(cfg.data_root))
         self.yaml = config_yaml(cfg, to_dict(self.algo_cfg), method_defaults(cfg))
         self._stop = signals.StopFlag()
+        self.tracker: Tracker | None = None  # logger=tensorboard|wandb, while run() trains
         # the top-right replication switch (training/replication.py): which task's reward
         # scores each task
         self.reward_of = reward_tasks(cfg.domain, self.tasks, cfg.replicate_jaco_top_right)
@@ -235,6 +237,8 @@ class Trainer:
         rows = [{"step": step, "task": r.task, "episode": e, "return": value}
                 for r in results for e, value in enumerate(r.returns)]
         self.record.append_rows(self.record.eval_path, rows)
+        if self.tracker is not None:
+            self.tracker.evaluation(step, {r.task: (r.iqm, r.mean) for r in results})
         save_samples(self.record.diagnostics_dir, step,
                      value_samples(self.agent, self.dataset, z_by_task, self.cfg.seed, step))
         return results
@@ -278,6 +282,13 @@ class Trainer:
             print(f"preset={cfg.preset}: {cfg.algorithm} with {overrides} (not the paper's "
                   "settings)", file=sys.stderr)
         self._step = start
+        meta = record.read_meta()
+        self.tracker = make_tracker(
+            cfg.logger, record, f"{cfg.algorithm}-{cfg.domain}-{cfg.dataset}-seed{cfg.seed}",
+            start, self.yaml, OmegaConf.to_container(OmegaConf.create(self.yaml)),
+            {k: meta.get(k) for k in ("git_commit", "git_diff_sha256", "packages", "device",
+                                      "dataset_id", "dataset_path", "protocol")},
+            cfg.wandb_project, cfg.wandb_mode)
         try:
             step = self._train_loop(start)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM: resumable from the last checkpoint
@@ -285,6 +296,10 @@ class Trainer:
             raise
         except Exception as err:
             raise self._failed(err) from err
+        finally:
+            if self.tracker is not None:
+                self.tracker.close()
+                self.tracker = None
         write_json(record.final_path, summarize(record, self.domain.spec.score_scale))
         return record.update_meta(status="finished", step=step, ended=now())
 
@@ -305,6 +320,12 @@ class Trainer:
         self._step = start
         with signals.handling(self._stop):  # a stop signal ends the loop between two updates
             return self._loop(start, bar, checkpoint_every)
+
+    def _write_train_rows(self, rows: list[dict[str, Any]]) -> None:
+        """train.csv gets the rows (the canonical record), then the tracker, if any."""
+        self.record.append_rows(self.record.train_path, rows)
+        if self.tracker is not None and rows:
+            self.tracker.train_rows(rows)
 
     def _loop(self, start: int, bar: Any, checkpoint_every: int) -> int:
         cfg = self.cfg
@@ -327,12 +348,12 @@ class Trainer:
                 pending.append(row)
                 self.record.write_progress(step, cfg.steps, row["updates_per_s"])
             if step % cfg.eval_every == 0 or step == cfg.steps:
-                self.record.append_rows(self.record.train_path, pending)
+                self._write_train_rows(pending)
                 pending = []
                 results = self.evaluate(step)
                 bar.set_postfix_str(" ".join(f"{r.task}={r.iqm:.0f}" for r in results))
             if step % checkpoint_every == 0 or step == cfg.steps:
-                self.record.append_rows(self.record.train_path, pending)
+                self._write_train_rows(pending)
                 pending = []
                 self._save_checkpoint(step)
                 self.record.update_meta(step=step)
