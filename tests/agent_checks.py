@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 import torch
@@ -105,3 +106,38 @@ def check_update(agent: Agent, batch: Batch, nets: list[torch.nn.Module],
         assert isinstance(value, torch.Tensor) and value.dim() == 0, name
         assert not value.requires_grad and torch.isfinite(value), name
     return metrics
+
+
+def interrupt_at_update(trainer, n: int, monkeypatch) -> None:
+    """Run ``trainer`` until its agent's ``n``-th update raises KeyboardInterrupt (as a kill
+    would: not an ordinary failure), then put the real update back."""
+    import pytest
+
+    original, calls = trainer.spec.agent_cls.update, []
+
+    def stop(self, batch):
+        calls.append(1)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return original(self, batch)
+
+    monkeypatch.setattr(trainer.spec.agent_cls, "update", stop)
+    with pytest.raises(KeyboardInterrupt):
+        trainer.run()
+    monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
+
+
+def tiny_walker_run(root: Path, steps: int = 4, eval_episodes: int = 1) -> Path:
+    """Collect 2 random walker episodes under ``root/data`` and train a tiny FB run on them into
+    ``root/results`` (its default folder, runs/walker/local-random/full/fb/seed_0); returns the
+    run folder."""
+    from zsrl_bench.data.collect import collect
+    from zsrl_bench.training.trainer import TrainConfig, Trainer
+
+    collect("walker", "random", 2, root / "data", seed=0, log=lambda _: None)
+    cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
+                      steps=steps, eval_every=steps, eval_episodes=eval_episodes, log_every=2,
+                      tasks=["stand"], preset="tiny", reward_set_size=300, progress=False,
+                      results_root=str(root / "results"), data_root=str(root / "data"))
+    Trainer(cfg).run()
+    return root / "results/runs/walker/local-random/full/fb/seed_0"

@@ -25,6 +25,7 @@ from algorithms.breeze.agent import (
 from algorithms.breeze.attention_nets import AttentionForwardNet, TransformerBackwardNet
 from algorithms.breeze.diffusion import DiffusionPolicy
 from algorithms.breeze.hparams import FULL, SMALL, breeze_hparams
+from tests.agent_checks import interrupt_at_update
 from tests.toy_mdp import TASKS, random_policy_return, toy_dataset, train, zero_shot_return
 from zsrl_bench.agents.registry import _REGISTRY
 from zsrl_bench.data.batch import Batch
@@ -470,21 +471,7 @@ def test_trainer_resume_matches_uninterrupted(tmp_path: Path, monkeypatch: pytes
                            data_root=str(tmp_path / "data"))
 
     Trainer(config("full")).run()
-    trainer = Trainer(config("resumed"))
-    original = trainer.spec.agent_cls.update
-
-    calls = []
-
-    def crash_at_8(self, batch):
-        calls.append(batch)
-        if len(calls) == 8:  # update 8 of a run that starts at step 1
-            raise KeyboardInterrupt
-        return original(self, batch)
-
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", crash_at_8)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.run()
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
+    interrupt_at_update(Trainer(config("resumed")), 8, monkeypatch)  # update 8: from step 1
     Trainer(config("resumed")).run()
     for name in ("train.csv", "eval.csv"):
         a, b = read_csv(tmp_path / "full" / name), read_csv(tmp_path / "resumed" / name)

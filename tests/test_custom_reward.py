@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.agent_checks import tiny_walker_run
 from zsrl_bench import cli
-from zsrl_bench.data.collect import collect
-from zsrl_bench.training.trainer import TrainConfig, Trainer
 
 STAND = '''
 from zsrl_bench.envs.walker import task_rewards
@@ -36,12 +35,7 @@ def two_args(physics, extra):
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("custom")
-    collect("walker", "random", 2, root / "data", seed=0, log=lambda _: None)
-    cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
-                      steps=4, eval_every=4, eval_episodes=2, log_every=2, tasks=["stand"],
-                      preset="tiny", reward_set_size=300, progress=False,
-                      run_dir=str(root / "run"), data_root=str(root / "data"))
-    Trainer(cfg).run()
+    (root / "run").symlink_to(tiny_walker_run(root, eval_episodes=2))
     (root / "my_rewards.py").write_text(STAND)
     return root
 

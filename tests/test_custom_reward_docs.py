@@ -12,10 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zsrl_bench.data.collect import collect
+from tests.agent_checks import tiny_walker_run
 from zsrl_bench.envs import make_env
 from zsrl_bench.envs.custom_reward import load_reward
-from zsrl_bench.training.trainer import TrainConfig, Trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCKS = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "api.md").read_text(), re.S)
@@ -57,14 +56,7 @@ def _first_task(name: str) -> str:
 
 
 def test_the_python_api_example_runs(rewards_module: Path) -> None:
-    collect("walker", "random", 2, rewards_module / "data", seed=0, log=lambda _: None)
-    cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
-                      steps=4, eval_every=4, eval_episodes=1, log_every=2, tasks=["stand"],
-                      preset="tiny", reward_set_size=300, progress=False,
-                      results_root=str(rewards_module / "results"),
-                      data_root=str(rewards_module / "data"))
-    Trainer(cfg).run()
-    assert (rewards_module / "results/runs/walker/local-random/full/fb/seed_0").is_dir()
+    assert tiny_walker_run(rewards_module).is_dir()  # where the example loads it from
     done = subprocess.run([sys.executable, "-c", BLOCKS[1]], cwd=rewards_module, text=True,
                           capture_output=True, timeout=300,
                           env={"PYTHONPATH": f"{ROOT}:{rewards_module}", "PATH": "/usr/bin"})

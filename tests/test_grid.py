@@ -19,6 +19,7 @@ from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.data.collect import collect
 from zsrl_bench.launch.cell import CellJob, config_from_json
 from zsrl_bench.launch.grid import cells, load_grid
+from zsrl_bench.launch.launcher import default_workers
 from zsrl_bench.launch.runner import EXIT_LOCKED, cell_state, launch_local, launch_slurm
 from zsrl_bench.records.lock import RunLock, RunLocked, is_locked
 from zsrl_bench.records.runs import RunRecord
@@ -201,6 +202,55 @@ def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
     counts = launch_local(grid_cells, workers=2, say=lambda _: None)
     assert counts["finished"] == 4
     assert sorted(seen) == ["5", "7", "7", "7"]
+
+
+def test_cells_per_gpu_packs_that_many_cells_on_each_gpu(tmp_path: Path, monkeypatch,
+                                                        capsys: pytest.CaptureFixture) -> None:
+    """cells_per_gpu=2: the dry run shows two worker slots per GPU; the launch runs up to two
+    cells at once on each visible GPU, never three."""
+    import zsrl_bench.launch.runner as runner
+
+    grid = tmp_path / "gpu.yaml"
+    grid.write_text(GRID.replace("methods: [fb, not_a_method]", "methods: [fb]")
+                    .replace("seeds: [0, 1]", "seeds: [0, 1, 2, 3, 4, 5]") + "  device: cuda\n")
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "5,7")
+    assert cli.main(["grid", f"grid={grid}", "cells_per_gpu=2", "dry_run=true",
+                     f"results_root={tmp_path / 'results'}"]) == 0
+    assert "GPU slots: GPU 5 <- worker 0, 1; GPU 7 <- worker 2, 3" in capsys.readouterr().err
+    lock, running, peak = threading.Lock(), {"5": 0, "7": 0}, {"5": 0, "7": 0}
+
+    class FakeWorker:  # stands in for subprocess.Popen: wait() "trains" the cell
+        def __init__(self, argv, stdout, stderr, env, start_new_session=False):
+            self.env = env
+
+        def wait(self) -> int:
+            gpu = self.env["CUDA_VISIBLE_DEVICES"]
+            with lock:
+                running[gpu] += 1
+                peak[gpu] = max(peak[gpu], running[gpu])
+            time.sleep(0.3)
+            with lock:
+                running[gpu] -= 1
+            return 0
+
+    monkeypatch.setattr(runner.subprocess, "Popen", FakeWorker)
+    grid_cells = cells(load_grid(str(grid)), str(tmp_path / "results"), str(tmp_path))
+    workers = default_workers(grid_cells, cells_per_gpu=2)
+    assert workers == 4
+    counts = launch_local(grid_cells, workers, say=lambda _: None, cells_per_gpu=2)
+    assert counts["finished"] == 6 and peak == {"5": 2, "7": 2}
+
+
+def test_cells_per_gpu_groups_cells_in_one_slurm_job(grid_file: Path, tmp_path: Path) -> None:
+    from zsrl_bench.launch.cell import CellGroupJob
+
+    results = tmp_path / "results"
+    spec = load_grid(str(grid_file), {"cluster": "debug"})
+    grid_cells = [c for c in cells(spec, str(results), str(tmp_path)) if c.method == "fb"]
+    jobs = launch_slurm(spec, grid_cells, results, say=lambda _: None, cells_per_gpu=2)
+    assert len(jobs) == 1
+    job = jobs[0].submission().function
+    assert isinstance(job, CellGroupJob) and [c.seed for c in job.configs] == [0, 1]
 
 
 def test_status_lists_states(grid_file: Path, tmp_path: Path, data_root: Path,

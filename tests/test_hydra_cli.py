@@ -79,7 +79,8 @@ def test_grammar_add_remove_force_lists_interpolation(capsys) -> None:
     (["agent.foo=1"], "unknown option 'agent.foo'; known agent options: batch_size, z_dim"),
     (["+agent.foo=1"], "unknown option 'agent.foo'"),
     (["algorithm=zzz"],
-     "unknown algorithm 'zzz'; known: breeze, fb, hilp, mcfb, sf_lap, uniform, vcfb"),
+     "unknown algorithm 'zzz'; known: breeze, cql, fb, hilp, mcfb, sf_lap, td3, td3_bc, "
+     "uniform, vcfb"),
     (["seed=abc"], "seed: Value 'abc' of type 'str' could not be converted to Integer"),
     (["tasks=[a"], "cannot parse 'tasks=[a'"),
     (["seed=0,1"], "is a sweep: add -m"),

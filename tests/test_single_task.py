@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 import torch
 
-from tests.agent_checks import OBS_DIM, make_batch, one_thread  # noqa: F401 (fixture)
+from tests.agent_checks import (  # noqa: F401 (one_thread: a fixture)
+    OBS_DIM,
+    interrupt_at_update,
+    make_batch,
+    one_thread,
+)
 from zsrl_bench.agents import registry
 from zsrl_bench.data.collect import collect
 from zsrl_bench.data.relabel import PhysicsRewarder
@@ -96,19 +101,7 @@ def test_resume_after_interruption_matches_uninterrupted(name: str, walker_root:
     full = tmp_path / "full"
     Trainer(config(name, walker_root, full)).run()
     cut = tmp_path / "cut"
-    trainer = Trainer(config(name, walker_root, cut))
-    original, calls = trainer.spec.agent_cls.update, []
-
-    def stop_at_5(self, batch):
-        calls.append(1)
-        if len(calls) == 5:
-            raise KeyboardInterrupt
-        return original(self, batch)
-
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", stop_at_5)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.run()
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
+    interrupt_at_update(Trainer(config(name, walker_root, cut)), 5, monkeypatch)
     Trainer(config(name, walker_root, cut)).run()
     assert json.loads((cut / "meta.json").read_text())["resumed_at"] == 3
     for file in ("train.csv", "eval.csv"):

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.agent_checks import interrupt_at_update
 from zsrl_bench.data.collect import collect
 from zsrl_bench.training.evaluate import iqm
 from zsrl_bench.training.trainer import TrainConfig, Trainer
@@ -95,19 +96,7 @@ def wandb_history(run: Path) -> list[dict[str, float]]:
 def interrupted_then_resumed(data_root: Path, run: Path, logger: str,
                              monkeypatch: pytest.MonkeyPatch) -> None:
     """Train with a stop at update 5 (after the step-3 checkpoint), then resume to the end."""
-    trainer = Trainer(config(data_root, run, logger))
-    original, calls = trainer.spec.agent_cls.update, []
-
-    def stop_at_5(self, batch):
-        calls.append(1)
-        if len(calls) == 5:
-            raise KeyboardInterrupt
-        return original(self, batch)
-
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", stop_at_5)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.run()
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
+    interrupt_at_update(Trainer(config(data_root, run, logger)), 5, monkeypatch)
     Trainer(config(data_root, run, logger)).run()
 
 

@@ -11,6 +11,7 @@ import pytest
 import torch
 import yaml
 
+from tests.agent_checks import interrupt_at_update
 from zsrl_bench import cli
 from zsrl_bench.data.collect import collect
 from zsrl_bench.records.runs import RunRecord
@@ -82,21 +83,8 @@ def test_resume_after_interruption_matches_uninterrupted(walker_root: Path, tmp_
     Trainer(tiny_config(walker_root, full)).run()
 
     interrupted = tmp_path / "interrupted"
-    trainer = Trainer(tiny_config(walker_root, interrupted))
-    original = trainer.spec.agent_cls.update
-
-    calls = []
-
-    def crash_at_35(self, batch):
-        calls.append(batch)
-        if len(calls) == 35:  # the run starts at step 1: this is update 35
-            raise KeyboardInterrupt  # like a kill: not an ordinary failure
-        return original(self, batch)
-
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", crash_at_35)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.run()
-    monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
+    # the run starts at step 1: update 35 is step 35
+    interrupt_at_update(Trainer(tiny_config(walker_root, interrupted)), 35, monkeypatch)
     # the interruption left rows after the step-20 checkpoint; resuming drops and redoes them
     Trainer(tiny_config(walker_root, interrupted)).run()
     assert json.loads((interrupted / "meta.json").read_text())["resumed_at"] == 20
@@ -163,3 +151,19 @@ def test_eval_command_reevaluates_checkpoint(walker_root: Path, tmp_path: Path,
     # same checkpoint, same episode seeds: the same returns
     assert [r["return"] for r in rows] == [r["return"] for r in original]
     assert "re-evaluated" in capsys.readouterr().out
+
+
+def test_threads_and_matmul_precision_are_set_and_recorded(walker_root: Path, tmp_path: Path,
+                                                           capsys) -> None:
+    before = (torch.get_num_threads(), torch.get_float32_matmul_precision())
+    try:
+        meta = Trainer(tiny_config(walker_root, tmp_path / "run", steps=2, eval_every=2,
+                                   threads=1, matmul_precision="high")).run()
+    finally:
+        torch.set_num_threads(before[0])
+        torch.set_float32_matmul_precision(before[1])
+    assert meta["torch_threads"] == 1 and meta["matmul_precision"] == "high"
+    config = yaml.safe_load((tmp_path / "run" / "config.yaml").read_text())["train"]
+    assert config["matmul_precision"] == "high" and "threads" not in config  # not identity
+    assert cli.main(["train", "matmul_precision=tf32", f"run_dir={tmp_path / 'x'}"]) == 2
+    assert "matmul_precision=tf32: use highest, high or medium" in capsys.readouterr().err

@@ -14,8 +14,7 @@ from pathlib import Path
 import pytest
 from PIL import Image, ImageSequence
 
-from zsrl_bench.data.collect import collect
-from zsrl_bench.training.trainer import TrainConfig, Trainer
+from tests.agent_checks import tiny_walker_run
 
 ROOT = Path(__file__).resolve().parents[1]
 HAVE_GL = bool(ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMesa"))
@@ -24,12 +23,7 @@ HAVE_GL = bool(ctypes.util.find_library("EGL") or ctypes.util.find_library("OSMe
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("video")
-    collect("walker", "random", 2, root / "data", seed=0, log=lambda _: None)
-    cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
-                      steps=2, eval_every=2, eval_episodes=1, log_every=2, tasks=["stand"],
-                      preset="tiny", reward_set_size=200, progress=False,
-                      results_root=str(root / "results"), data_root=str(root / "data"))
-    Trainer(cfg).run()
+    tiny_walker_run(root, steps=2)
     return root
 
 

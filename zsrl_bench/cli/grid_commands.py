@@ -14,6 +14,7 @@ from zsrl_bench.launch.launcher import (
     LaunchOptions,
     check_cell_options,
     check_launch_options,
+    gpu_slots,
     launch_cells,
     memory_note,
 )
@@ -57,7 +58,11 @@ def run_grid(cfg: GridConfig) -> None:
         for cell in all_cells:
             print(cell.command())
         if cfg.launcher == "local":
-            _say(memory_note([c for c in all_cells if c.method not in missing], cfg))
+            known = [c for c in all_cells if c.method not in missing]
+            _say(memory_note(known, cfg))
+            slots = gpu_slots(known, cfg)
+            if slots:
+                _say(slots)
         if missing:
             _say(f"note: not registered yet (their cells would be skipped): {', '.join(missing)}")
         return

@@ -94,6 +94,33 @@ class CellJob:
         return submitit.helpers.DelayedSubmission(CellJob(self.config))
 
 
+@dataclasses.dataclass
+class CellGroupJob:
+    """A submitit job training several cells on one node and GPU at once (``cells_per_gpu``),
+    each through ``run_cell`` in its own worker process; it raises when one did not finish."""
+
+    configs: list[TrainConfig]
+
+    def __call__(self) -> list[int]:
+        import subprocess
+
+        procs = [subprocess.Popen(worker_argv(config)) for config in self.configs]
+        codes = [proc.wait() for proc in procs]
+        failed = [(c, code) for c, code in zip(self.configs, codes, strict=True)
+                  if code not in (0, EXIT_LOCKED)]
+        if failed:
+            config, code = failed[0]
+            error = RunRecord(run_dir_of(config)).read_meta().get("error") or "see its log"
+            raise RunFailed(f"{len(failed)} of {len(codes)} cells did not finish (exit code "
+                            f"{code}: {error})")
+        return codes
+
+    def checkpoint(self) -> object:
+        import submitit
+
+        return submitit.helpers.DelayedSubmission(CellGroupJob(self.configs))
+
+
 def worker_argv(config: TrainConfig) -> list[str]:
     """The command line of a local worker for ``config`` (the config travels as JSON, so the
     worker trains exactly the dataclass the launcher holds, as a Slurm job does)."""

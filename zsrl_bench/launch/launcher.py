@@ -13,7 +13,14 @@ from zsrl_bench.core.config import check_counts, option
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import results_root
 from zsrl_bench.launch.grid import Cell, GridSpec
-from zsrl_bench.launch.runner import ON_STALE, failure_advice, launch_local, launch_slurm
+from zsrl_bench.launch.runner import (
+    ON_STALE,
+    failure_advice,
+    gpu_of_slot,
+    launch_local,
+    launch_slurm,
+    visible_gpus,
+)
 
 
 @dataclass
@@ -21,8 +28,10 @@ class LaunchOptions:
     """How a grid's or a sweep's cells run (``zsrl grid`` and ``zsrl train -m``)."""
 
     launcher: str = option("local", "local (worker processes here) | slurm (submitit)")
-    workers: int | None = option(None, "local parallel runs; default: one per CPU core (one per "
-                                       "GPU on cuda)")
+    workers: int | None = option(None, "local parallel runs; default: one per CPU core "
+                                       "(cells_per_gpu per GPU on cuda)")
+    cells_per_gpu: int = option(1, "cuda cells sharing one GPU, each its own process (local "
+                                   "workers per GPU; on Slurm, cells per job and GPU)")
     dry_run: bool = option(False, "print one `zsrl train ...` line per cell and exit")
     on_stale: str = option("refuse", "cells whose record holds another config: refuse | rerun "
                                      "(record moved aside) | keep")
@@ -30,23 +39,33 @@ class LaunchOptions:
                                          "place on a terminal); 0: none")
 
 
-def default_workers(cells: list[Cell]) -> int:
-    """One worker per CPU core, or per GPU when the cells train on CUDA."""
+def default_workers(cells: list[Cell], cells_per_gpu: int = 1) -> int:
+    """One worker per CPU core, or ``cells_per_gpu`` per GPU when the cells train on CUDA."""
     if any(str(c.config.device).startswith("cuda") for c in cells):
-        import torch
-
-        return max(1, torch.cuda.device_count())
+        return max(1, len(visible_gpus(cells)) or 1) * cells_per_gpu
     return max(1, os.cpu_count() or 1)
 
 
 def check_launch_options(options: LaunchOptions) -> None:
-    check_counts(options, ("workers",))
+    check_counts(options, ("workers", "cells_per_gpu"))
     if options.progress_every < 0:
         raise UserError(f"progress_every={options.progress_every}: must be >= 0 (0: no progress)")
     if options.launcher not in ("local", "slurm"):
         raise UserError(f"unknown launcher {options.launcher!r}; known: local, slurm")
     if options.on_stale not in ON_STALE:  # checked before a dry run or a Slurm submission too
         raise UserError(f"on_stale={options.on_stale!r}; known: {', '.join(ON_STALE)}")
+
+
+def gpu_slots(cells: list[Cell], options: LaunchOptions) -> str | None:
+    """Which local worker slots train on which GPU (None when no cell trains on plain cuda)."""
+    gpus = visible_gpus(cells)
+    if not gpus:
+        return None
+    workers = options.workers or default_workers(cells, options.cells_per_gpu)
+    owner = {slot: gpu_of_slot(slot, gpus, options.cells_per_gpu) for slot in range(workers)}
+    return "GPU slots: " + "; ".join(
+        f"GPU {gpu} <- worker {', '.join(str(s) for s, g in owner.items() if g == gpu)}"
+        for gpu in dict.fromkeys(owner.values()))
 
 
 def memory_note(cells: list[Cell], options: LaunchOptions) -> str:
@@ -56,7 +75,7 @@ def memory_note(cells: list[Cell], options: LaunchOptions) -> str:
     found = estimate(cells)
     if found is None:
         return "memory estimate: no dataset of the grid is on disk yet"
-    return found.describe(options.workers or default_workers(cells))
+    return found.describe(options.workers or default_workers(cells, options.cells_per_gpu))
 
 
 def check_memory(cells: list[Cell], options: LaunchOptions) -> None:
@@ -69,7 +88,7 @@ def check_memory(cells: list[Cell], options: LaunchOptions) -> None:
     found = estimate(cells)
     if found is None:
         return
-    workers = default_workers(cells)
+    workers = default_workers(cells, options.cells_per_gpu)
     if found.need_gib(workers) > found.available_gib:
         fit = found.max_workers()
         advice = (f"pass workers={fit} (what fits)" if fit >= 1 else
@@ -87,15 +106,15 @@ def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
     if options.launcher == "local":
         check_memory(runnable, options)
         codes: dict[int, int] = {}
-        counts = launch_local(runnable, options.workers or default_workers(runnable), say,
-                              options.on_stale, codes, options.progress_every,
-                              sys.stderr.isatty())
+        counts = launch_local(runnable, options.workers or default_workers(
+            runnable, options.cells_per_gpu), say, options.on_stale, codes,
+            options.progress_every, sys.stderr.isatty(), options.cells_per_gpu)
         say(f"{kind} {spec.name}: {counts}")
         if counts["failed"]:
             raise UserError(f"{counts['failed']} cell(s) failed ({failure_advice(codes)}); "
                             f"{errors_hint}")
     else:
-        launch_slurm(spec, runnable, results_root(results_root_arg), say)
+        launch_slurm(spec, runnable, results_root(results_root_arg), say, options.cells_per_gpu)
 
 
 def check_cell_options(cells: list[Cell], missing: list[str] = ()) -> None:

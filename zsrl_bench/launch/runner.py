@@ -24,6 +24,7 @@ from zsrl_bench.core.errors import UserError
 from zsrl_bench.launch.cell import (
     EXIT_LOCKED,
     INTERRUPTED_CODES,
+    CellGroupJob,
     CellJob,
     record_failed,
     worker_argv,
@@ -153,6 +154,7 @@ def run_cell_subprocess(cell: Cell, threads: int, gpu: str | None = None,
     passes it on once (``stopper``).
     """
     cell.run_dir.mkdir(parents=True, exist_ok=True)
+    threads = cell.config.threads or threads  # a cell's own threads= wins over the split
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     if gpu is not None and str(cell.config.device) == "cuda":
         env["CUDA_VISIBLE_DEVICES"] = gpu
@@ -272,10 +274,16 @@ def set_aside(run_dir: Path) -> Path:
     return run_dir.rename(run_dir.with_name(f"{run_dir.name}.stale-{n}"))
 
 
+def gpu_of_slot(slot: int, gpus: Sequence[str], cells_per_gpu: int = 1) -> str:
+    """The GPU of local worker slot ``slot``: slots 0..n-1 on the first GPU, the next n on the
+    second, ... (n = ``cells_per_gpu``), round robin past the last."""
+    return gpus[(slot // cells_per_gpu) % len(gpus)]
+
+
 def launch_local(cells: Sequence[Cell], workers: int,
                  say: Callable[[str], None] = print, on_stale: str = "refuse",
                  failed_codes: dict[int, int] | None = None, progress_every: float = 0.0,
-                 live: bool = False) -> dict[str, int]:
+                 live: bool = False, cells_per_gpu: int = 1) -> dict[str, int]:
     """Run every unfinished, unlocked cell with ``workers`` parallel processes.
 
     A stale cell (its record holds another config) is refused by default (one error naming
@@ -320,7 +328,7 @@ def launch_local(cells: Sequence[Cell], workers: int,
         f"output: <run_dir>/train.log)")
     threads = threads_per_worker(workers)
     gpus = visible_gpus(todo)
-    slots: queue.SimpleQueue[int] = queue.SimpleQueue()  # worker slot i runs on GPU i (mod count)
+    slots: queue.SimpleQueue[int] = queue.SimpleQueue()  # a slot's GPU: gpu_of_slot
     for slot in range(max(1, workers)):
         slots.put(slot)
     stopper = Stopper()
@@ -333,8 +341,8 @@ def launch_local(cells: Sequence[Cell], workers: int,
             board.started(cell)
             slot = slots.get()
             try:
-                return run_cell_subprocess(cell, threads, gpus[slot % len(gpus)] if gpus else None,
-                                           stopper)
+                gpu = gpu_of_slot(slot, gpus, cells_per_gpu) if gpus else None
+                return run_cell_subprocess(cell, threads, gpu, stopper)
             finally:
                 slots.put(slot)
                 board.finished(cell)
@@ -368,8 +376,9 @@ def launch_local(cells: Sequence[Cell], workers: int,
 
 
 def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
-                 say: Callable[[str], None] = print) -> list[object]:
-    """Submit the unfinished cells as one submitit job array; returns the jobs."""
+                 say: Callable[[str], None] = print, cells_per_gpu: int = 1) -> list[object]:
+    """Submit the unfinished cells as one submitit job array, ``cells_per_gpu`` cells per job
+    (they share its GPU, each in its own process); returns the jobs."""
     import submitit
 
     states = {c.run_dir: cell_state(c, exact=True).state for c in cells}
@@ -388,8 +397,10 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
     if spec.slurm.partition:
         params["slurm_partition"] = spec.slurm.partition
     executor.update_parameters(**params)
+    groups = [todo[i:i + cells_per_gpu] for i in range(0, len(todo), cells_per_gpu)]
     with executor.batch():
-        jobs = [executor.submit(CellJob(cell.config)) for cell in todo]
+        jobs = [executor.submit(CellJob(group[0].config) if len(group) == 1 else
+                                CellGroupJob([c.config for c in group])) for group in groups]
     ids = [getattr(j, "job_id", "?") for j in jobs]
     say(f"submitted {len(jobs)} job(s) to {executor.cluster} (logs: {folder}); ids: "
         f"{', '.join(map(str, ids[:5]))}{' ...' if len(ids) > 5 else ''}")

@@ -54,6 +54,10 @@ class TrainConfig:
     z_from_goal: bool = option(False, "point_mass_maze: infer each task's z from its goal state "
                                       "(x, y, 0, 0), as zero-shot-rl does; default: from the "
                                       "reward-labelled samples")
+    matmul_precision: str = option("highest", "float32 matmuls: highest (as the references "
+                                              "run) | high (TF32 on GPUs) | medium")
+    threads: int | None = option(None, "torch's CPU threads for this run; default: as the "
+                                       "launcher splits the cores (cores / workers), else all")
     logger: str = option("none", "mirror the run record to none | tensorboard "
                                  "(<run_dir>/tensorboard) | wandb (<run_dir>/wandb); optional "
                                  "packages: pip install -e '.[tracking]'")
@@ -118,7 +122,7 @@ class EvalConfig:
 
 # options that count something: each must be >= 1 (None allowed where the field is optional)
 COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size",
-          "checkpoint_every", "subsample", "max_episodes", "eval_workers")
+          "checkpoint_every", "subsample", "max_episodes", "eval_workers", "threads")
 
 
 # the names the trainer knows, kept here (no simulator import) so that dry runs check them;
@@ -155,6 +159,8 @@ def check_train_config(cfg: TrainConfig) -> None:
                        cfg.replicate_resimulated_rewards)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    if cfg.matmul_precision not in ("highest", "high", "medium"):
+        raise ConfigError(f"matmul_precision={cfg.matmul_precision}: use highest, high or medium")
     if cfg.logger not in ("none", "tensorboard", "wandb"):
         raise ConfigError(f"logger={cfg.logger}: use none, tensorboard or wandb")
     if cfg.wandb_mode not in ("offline", "online", "disabled"):

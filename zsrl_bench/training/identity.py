@@ -28,7 +28,7 @@ from zsrl_bench.training.config import LOCATION_FIELDS, TrainConfig
 
 LOCATION_KEYS = frozenset(f"train.{name}" for name in LOCATION_FIELDS)  # config.yaml keys
 # TrainConfig fields that change nothing computed (how it runs, where it is mirrored)
-HOW_IT_RUNS = ("progress", "eval_workers", "logger", "wandb_project", "wandb_mode")
+HOW_IT_RUNS = ("progress", "eval_workers", "threads", "logger", "wandb_project", "wandb_mode")
 
 
 def train_section(cfg: TrainConfig, overrides: dict[str, Any]) -> dict[str, Any]:

@@ -144,6 +144,9 @@ class Trainer:
             self.dataset.attach_rewards(row_rewards(
                 raw.physics, raw.files, self.dataset_path, cfg.domain,
                 [self.reward_of[task] for task in self.tasks]))
+        if cfg.threads:  # what the run record's torch_threads then says
+            torch.set_num_threads(cfg.threads)
+        torch.set_float32_matmul_precision(cfg.matmul_precision)
         torch.manual_seed(cfg.seed)
         extra = {"tasks": list(self.tasks)} if per_task else {}
         self.agent: Agent = self.spec.agent_cls(self.algo_cfg, self.dataset.obs_dim,
@@ -271,6 +274,7 @@ class Trainer:
                            **source_state(),
                            packages=package_versions(), device=str(self.device),
                            torch_threads=torch.get_num_threads(),
+                           matmul_precision=torch.get_float32_matmul_precision(),
                            dataset_id=dataset_fingerprint(self.dataset.raw),
                            dataset_path=str(self.dataset_path),
                            dataset_size=self.dataset.describe(), preset=cfg.preset,
