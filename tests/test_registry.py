@@ -49,7 +49,7 @@ def test_a_plugin_name_computed_at_run_time_is_refused(monkeypatch: pytest.Monke
     hidden = type("Hidden", (spec.agent_cls,), {"__module__": "algorithms.fb"})
     monkeypatch.setitem(registry._REGISTRY, "fb_" + "computed",
                         registry.AlgorithmSpec("fb_computed", spec.config_cls, hidden, ""))
-    with pytest.raises(TypeError, match=r"'fb_computed' \(algorithms.fb\): write its name as a "
+    with pytest.raises(UserError, match=r"'fb_computed' \(algorithms.fb\): write its name as a "
                                         r"string literal"):
         registry._check_declared()
 

@@ -80,7 +80,7 @@ def _check_declared() -> None:
     for name, spec in _REGISTRY.items():
         module = spec.agent_cls.__module__
         if module.startswith(f"{PLUGIN_PACKAGE}.") and name not in declared:
-            raise TypeError(f"algorithm {name!r} ({module}): write its name as a string literal, "
+            raise UserError(f"algorithm {name!r} ({module}): write its name as a string literal, "
                             f'@register("{name}", ...), so that commands which do not import '
                             f"the methods (zsrl status, zsrl report) find it")
 
