@@ -59,18 +59,26 @@ class SpeedConfig:
     seed: int = 0
 
 
-def synthetic_dataset(obs_dim: int, device: torch.device) -> SimpleNamespace:
-    """Random observations in EPISODES episodes, with ``rows`` and ``episode_end`` like an
-    ``OfflineDataset`` (what ``attach_dataset`` reads)."""
+def synthetic_dataset(obs_dim: int, action_dim: int, device: torch.device) -> SimpleNamespace:
+    """Random observations and actions in EPISODES episodes, with ``rows``, ``episode_end`` and
+    ``statistics()`` like an ``OfflineDataset`` (the ``TransitionData`` that ``prepare``
+    reads)."""
     g = torch.Generator(device=device).manual_seed(0)
     n_rows = EPISODES * EPISODE_ROWS
     row = torch.arange(n_rows, device=device)
     step = row % EPISODE_ROWS
     rows = row[(step != 0) & (step != EPISODE_ROWS - 1)]
-    return SimpleNamespace(
-        observations=torch.randn(n_rows, obs_dim, generator=g, device=device),
-        rows=rows,
-        episode_end=(rows // EPISODE_ROWS) * EPISODE_ROWS + EPISODE_ROWS - 1)
+    observations = torch.randn(n_rows, obs_dim, generator=g, device=device)
+    actions = torch.rand(n_rows, action_dim, generator=g, device=device) * 2 - 1
+
+    def statistics() -> dict[str, torch.Tensor]:
+        obs, act = observations[rows - 1], actions[rows]
+        return {"obs_mean": obs.mean(0), "obs_std": obs.std(0), "action_mean": act.mean(0),
+                "action_std": act.std(0)}
+
+    return SimpleNamespace(observations=observations, actions=actions, rows=rows,
+                           episode_end=(rows // EPISODE_ROWS) * EPISODE_ROWS + EPISODE_ROWS - 1,
+                           statistics=statistics)
 
 
 def synthetic_batches(data: SimpleNamespace, action_dim: int, batch_size: int,
@@ -84,7 +92,8 @@ def synthetic_batches(data: SimpleNamespace, action_dim: int, batch_size: int,
             action=torch.rand(batch_size, action_dim, generator=g, device=device) * 2 - 1,
             next_obs=data.observations[row],
             next_action=torch.rand(batch_size, action_dim, generator=g, device=device) * 2 - 1,
-            index=row))
+            index=row,  # one task's rewards, for the single-task references (per_task)
+            reward=torch.rand(batch_size, 1, generator=g, device=device)))
     return batches
 
 
@@ -137,8 +146,8 @@ def bench(cfg: SpeedConfig) -> dict[str, Any]:
                                             agent={"batch_size": cfg.batch_size}))
     agent = registry.get(cfg.algorithm).agent_cls(algo_cfg, spec.obs_dim, spec.action_dim,
                                                   device, cfg.seed)
-    data = synthetic_dataset(spec.obs_dim, device)
-    agent.attach_dataset(data)
+    data = synthetic_dataset(spec.obs_dim, spec.action_dim, device)
+    agent.prepare(data)
     batches = synthetic_batches(data, spec.action_dim, cfg.batch_size, device)
     for step in range(cfg.warmup):
         agent.update(batches[step % N_BATCHES])
