@@ -31,3 +31,34 @@ def test_train_speed_times_every_method(name: str) -> None:
                                         warmup=1, threads=1))
     assert out["algorithm"] == name and out["updates_per_s"] > 0 and out["metrics_finite"]
     assert out["parameters"] > 0
+
+
+def test_gpu_check_cpu_part_runs_every_method(capsys: pytest.CaptureFixture) -> None:
+    """The CPU part of the first-GPU script, CI-sized: every method's twin on the CPU matches
+    exactly, and the FB evaluation and BREEZE act timings come out."""
+    import json
+
+    check = load("gpu_check")
+    assert check.main(["device=cpu", "preset=tiny", "updates=2", "timed=2", "episodes=1",
+                       "batch_size=32"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert sorted(out["methods"]) == registry.learning_names()
+    for name, result in out["methods"].items():
+        assert result["max_param_abs_diff"] == 0.0, name
+        assert all(v == 0.0 for step in result["metric_abs_diff_per_update"]
+                   for v in step.values()), name
+        assert result["updates_per_s"] > 0 and result["compiled"] == "not built"
+    assert out["fb_evaluation"]["tasks"] == 4 and out["breeze_act"]["envs"] == 40
+
+
+def test_gpu_check_refuses_in_one_line_without_cuda() -> None:
+    import subprocess
+
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: the refusal is for CPU-only machines")
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "gpu_check.py")],
+                          capture_output=True, text=True, timeout=300)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "no CUDA device here" in lines[0]

@@ -1,0 +1,175 @@
+"""The first command to run on a GPU: every method on CUDA beside the CPU; prints one JSON object.
+
+    python benchmarks/gpu_check.py [device=cuda] [preset=<name>] [updates=3] [timed=20]
+        [episodes=10] [algorithms=[fb,breeze]] [batch_size=512]
+
+For each learning method at its paper settings for walker (``preset=`` for smaller nets):
+twin agents from the same seed (the same weights: networks are initialised on the CPU, then
+moved), one on ``device`` and one on the CPU, take ``updates`` updates on identical batches
+(drawn on the CPU, then copied). The output has each update's metric differences and the
+largest parameter difference after the last one. The twins' own random draws (z samples,
+policy noise) come from each device's generator, and CUDA's stream is not the CPU's, so
+these differences include sampling: a method without draws in its update shows float error
+alone. Then ``timed`` updates on the device give updates/s, and it times one FB evaluation
+(4 walker tasks x ``episodes`` episodes, batched) and one BREEZE ``act`` (40 environments,
+``k_eval`` candidates each). It also prints peak GPU memory, the GPU's name and the
+torch/CUDA versions. Compiled updates are not built yet (``"compiled": "not built"``).
+
+Without CUDA, ``device=cuda`` is refused in one line (exit 2). ``device=cpu`` runs the same
+steps against the CPU twin (all differences 0), the CPU part CI runs at preset tiny.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _script import run_script  # noqa: E402 (benchmarks/ is the script's folder)
+from train_speed import synthetic_batches, synthetic_dataset  # noqa: E402
+
+from zsrl_bench.agents import registry  # noqa: E402
+from zsrl_bench.core.config import parse  # noqa: E402
+from zsrl_bench.core.errors import UserError  # noqa: E402
+from zsrl_bench.envs import get_domain  # noqa: E402
+from zsrl_bench.nets.layers import sqrt_d_normalize  # noqa: E402
+from zsrl_bench.training.trainer import TrainConfig, algorithm_config  # noqa: E402
+
+DOMAIN = "walker"
+
+
+@dataclass
+class GpuCheckConfig:
+    device: str = "cuda"  # the device checked against the CPU
+    preset: str | None = None  # a method preset (tiny: CI-sized); None: paper settings
+    updates: int = 3  # compared updates per method
+    timed: int = 20  # timed updates per method on the device
+    episodes: int = 10  # episodes per task of the FB evaluation
+    batch_size: int | None = None  # None: each method's own (paper) batch size
+    algorithms: list[str] = field(default_factory=list)  # default: every learning method
+    seed: int = 0
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _agent(name: str, cfg: GpuCheckConfig, device: torch.device) -> Any:
+    spec = get_domain(DOMAIN).spec
+    agent_options = {"batch_size": cfg.batch_size} if cfg.batch_size else {}
+    algo_cfg = algorithm_config(TrainConfig(algorithm=name, domain=DOMAIN, preset=cfg.preset,
+                                            agent=agent_options))
+    agent = registry.get(name).agent_cls(algo_cfg, spec.obs_dim, spec.action_dim, device,
+                                         cfg.seed)
+    agent.prepare(synthetic_dataset(spec.obs_dim, spec.action_dim, device))
+    return agent
+
+
+def _on(batch: Any, device: torch.device) -> Any:
+    return dataclasses.replace(batch, **{f.name: getattr(batch, f.name).to(device)
+                                         for f in dataclasses.fields(batch)
+                                         if getattr(batch, f.name) is not None})
+
+
+def check_method(name: str, cfg: GpuCheckConfig, device: torch.device) -> dict[str, Any]:
+    """Twin agents on the device and the CPU: per-update metric differences, the parameter
+    difference after them, then updates/s on the device."""
+    cpu = torch.device("cpu")
+    twin, here = _agent(name, cfg, device), _agent(name, cfg, cpu)
+    spec = get_domain(DOMAIN).spec
+    batches = synthetic_batches(synthetic_dataset(spec.obs_dim, spec.action_dim, cpu),
+                                spec.action_dim, here.cfg.batch_size, cpu)
+    metric_diffs = []
+    for step in range(cfg.updates):
+        batch = batches[step % len(batches)]
+        on_device, on_cpu = twin.update(_on(batch, device)), here.update(batch)
+        metric_diffs.append({k: abs(float(on_device[k]) - float(on_cpu[k])) for k in on_cpu})
+    param_diff = max(float((p.detach().cpu() - q.detach()).abs().max()) for p, q in
+                     zip(twin.model.parameters(), here.model.parameters(), strict=True))
+    device_batches = [_on(b, device) for b in batches]
+    for batch in device_batches[:2]:  # warm-up: allocator, lazy init, kernel selection
+        twin.update(batch)
+    _sync(device)
+    began = time.perf_counter()
+    for step in range(cfg.timed):
+        twin.update(device_batches[step % len(device_batches)])
+    _sync(device)
+    elapsed = time.perf_counter() - began
+    return {"batch_size": here.cfg.batch_size, "metric_abs_diff_per_update": metric_diffs,
+            "max_param_abs_diff": param_diff,
+            "updates_per_s": round(cfg.timed / elapsed, 3), "compiled": "not built"}
+
+
+def time_fb_evaluation(cfg: GpuCheckConfig, device: torch.device) -> dict[str, Any]:
+    from zsrl_bench.training.evaluate import evaluate, make_eval_envs
+
+    agent = _agent("fb", cfg, device)
+    tasks = list(get_domain(DOMAIN).spec.tasks)
+    g = torch.Generator().manual_seed(cfg.seed)
+    z_by_task = {t: sqrt_d_normalize(torch.randn(agent.z_dim, generator=g)).to(device)
+                 for t in tasks}
+    envs = make_eval_envs(DOMAIN, tasks, cfg.episodes)
+    began = time.perf_counter()
+    evaluate(agent, DOMAIN, z_by_task, cfg.episodes, cfg.seed, 0, device, envs=envs)
+    _sync(device)
+    return {"tasks": len(tasks), "episodes": cfg.episodes,
+            "seconds": round(time.perf_counter() - began, 2)}
+
+
+def time_breeze_act(cfg: GpuCheckConfig, device: torch.device, envs: int = 40) -> dict[str, Any]:
+    agent = _agent("breeze", cfg, device)
+    spec = get_domain(DOMAIN).spec
+    g = torch.Generator().manual_seed(cfg.seed)
+    obs = torch.randn(envs, spec.obs_dim, generator=g).to(device)
+    z = sqrt_d_normalize(torch.randn(envs, agent.z_dim, generator=g)).to(device)
+    agent.act(obs, z)  # warm-up
+    _sync(device)
+    began = time.perf_counter()
+    for _ in range(5):
+        agent.act(obs, z)
+    _sync(device)
+    return {"envs": envs, "k_eval": agent.cfg.k_eval,
+            "ms_per_act": round((time.perf_counter() - began) / 5 * 1000, 2)}
+
+
+def main(argv: list[str]) -> int:
+    cfg = parse(GpuCheckConfig, argv)
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise UserError("no CUDA device here (torch.cuda.is_available() is False); run it on "
+                        "a GPU machine, or with device=cpu for its CPU part")
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    names = cfg.algorithms or registry.learning_names()
+    unknown = [n for n in names if n not in registry.learning_names()]
+    if unknown:
+        raise UserError(f"algorithms: {unknown[0]!r} is not a learning method; known: "
+                        f"{', '.join(registry.learning_names())}")
+    began = time.perf_counter()
+    out: dict[str, Any] = {
+        "device": str(device), "preset": cfg.preset, "torch": torch.__version__,
+        "cuda": torch.version.cuda, "machine": platform.processor() or platform.machine(),
+        "gpu": torch.cuda.get_device_name(device) if device.type == "cuda" else None,
+        "methods": {name: check_method(name, cfg, device) for name in names},
+        "fb_evaluation": time_fb_evaluation(cfg, device),
+        "breeze_act": time_breeze_act(cfg, device),
+    }
+    if device.type == "cuda":
+        out["peak_gpu_memory_mib"] = round(torch.cuda.max_memory_allocated(device) / 2**20, 1)
+    out["seconds"] = round(time.perf_counter() - began, 1)
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_script(main, GpuCheckConfig, __doc__))
