@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import csv
-import dataclasses
 import html
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
@@ -260,10 +259,13 @@ def _figure(page: Page, name: str, kind: str) -> str:
             f"{_esc(FIGURE_CAPTIONS[kind])}</figcaption></figure>")
 
 
-def _figures(page: Page, regime: str, kinds: Sequence[str]) -> list[str]:
-    """The regime's figures of these kinds, in the order drawn."""
+def _figures(page: Page, regime: str, kinds: Sequence[str], skip: str | None = None
+             ) -> list[str]:
+    """The regime's figures of these kinds, in the order drawn (``skip``: leave out the names
+    ending so)."""
     return [_figure(page, name, kind) for kind in kinds for name in page.figures
-            if name == f"{kind}_{regime}" or name.startswith(f"{kind}_{regime}_")]
+            if (name == f"{kind}_{regime}" or name.startswith(f"{kind}_{regime}_"))
+            and not (skip and name.endswith(skip))]
 
 
 def _regime(page: Page, regime: str) -> str:
@@ -271,9 +273,8 @@ def _regime(page: Page, regime: str) -> str:
              f"({_esc(regime_data(regime))})</h2>", "<h3>Domain scores</h3>"]
     parts += [_paper_table(page, regime, p, False) for p in PROTOCOLS]
     parts += ["<h3>Aggregates (rliable)</h3>", _aggregate_table(page, regime)]
-    plain = [n for n in page.figures if not n.endswith(f"_vs_{page.reference}")]
-    parts += _figures(dataclasses.replace(page, figures=plain), regime,
-                      ("aggregate_iqm", "profiles", "poi"))
+    parts += _figures(page, regime, ("aggregate_iqm", "profiles", "poi"),
+                      skip=f"_vs_{page.reference}" if page.reference else None)
     if regime in page.reference_aggregates:
         shown = _esc(tables.display_method(str(page.reference)))
         parts += [f"<h3>Normalised by {shown} (per task)</h3>",

@@ -156,16 +156,15 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
                                                                           seed)
                 normalised["profiles"][protocol] = scores.performance_profiles(
                     ratio.scores, REFERENCE_TAUS, reps=curve_reps, seed=seed)
-        parts_by_name = [("aggregate_iqm", aggregates[regime]), ("profiles", profiles[regime]),
-                         ("poi", poi[regime])]
+        tables_by_stem = {f"aggregate_iqm_{regime}": aggregates[regime],
+                          f"profiles_{regime}": profiles[regime], f"poi_{regime}": poi[regime]}
         if normalised["aggregates"]:
             by_reference[regime] = normalised
-            parts_by_name += [(f"aggregate_iqm_{regime}_vs_{reference}", normalised["aggregates"]),
-                              (f"profiles_{regime}_vs_{reference}", normalised["profiles"])]
-        for name, parts in parts_by_name:
+            tables_by_stem[f"aggregate_iqm_{regime}_vs_{reference}"] = normalised["aggregates"]
+            tables_by_stem[f"profiles_{regime}_vs_{reference}"] = normalised["profiles"]
+        for stem, parts in tables_by_stem.items():
             frame = pd.concat([f.assign(protocol=p) for p, f in parts.items()],
                               ignore_index=True)
-            stem = name if name.endswith(f"_vs_{reference}") else f"{name}_{regime}"
             path = out / "tables" / f"{stem}.csv"
             write_text(path, frame.to_csv(index=False, lineterminator="\n"))
             files.append(path)

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from zsrl_bench.agents.protocol import Agent
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.batch import Batch
 
 
@@ -59,12 +60,14 @@ class SingleTaskAgent(Agent):
 
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError("a single-task reference is told its task (z_for_task); it "
-                                  "infers no z from rewards")
+        raise UserError(f"{type(self).__name__} is a single-task reference: it acts for the "
+                        f"tasks it trained on ({', '.join(self.tasks)}), named by z_for_task; "
+                        f"it infers no z from rewards")
 
     @torch.no_grad()
     def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError("a single-task reference trains on rewards; it has no goal z")
+        raise UserError(f"{type(self).__name__} is a single-task reference: it trains on task "
+                        f"rewards and has no z for a goal")
 
     @staticmethod
     def task_rewards(batch: Batch) -> torch.Tensor:

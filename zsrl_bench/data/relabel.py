@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,18 @@ from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
 from zsrl_bench.envs import check_tasks, get_domain
 
 
+def restored(physics: Any, states: np.ndarray) -> Iterator[Any]:
+    """``physics`` at each stored state [n, p] in turn, derived quantities recomputed.
+
+    Equivalent to ExORL's reset_context + set_state: the state restores qpos/qvel/act and
+    mj_forward recomputes every derived quantity from them; the control stays as it is (zero in
+    a fresh physics, as ExORL relabels)."""
+    for state in np.asarray(states, np.float64):
+        physics.set_state(state)
+        physics.forward()
+        yield physics
+
+
 class PhysicsRewarder:
     """Evaluates a domain's task rewards on physics states [n, p] -> {task: [n] float32}."""
 
@@ -33,14 +45,7 @@ class PhysicsRewarder:
         self._physics = self._domain.make_physics()
 
     def __call__(self, states: np.ndarray, tasks: Sequence[str]) -> dict[str, np.ndarray]:
-        physics = self._physics
-        inputs = []
-        for state in np.asarray(states, np.float64):
-            # Equivalent to ExORL's reset_context + set_state: rewards depend only on
-            # qpos/qvel/act and mj_forward recomputes every derived quantity from them.
-            physics.set_state(state)
-            physics.forward()
-            inputs.append(self._domain.reward_inputs(physics))
+        inputs = [self._domain.reward_inputs(p) for p in restored(self._physics, states)]
         if not inputs:
             return {task: np.zeros(0, np.float32) for task in tasks}
         # Same formulas as task_rewards(physics), evaluated once over all states.

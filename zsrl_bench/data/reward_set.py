@@ -23,7 +23,7 @@ import torch
 
 from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.data.dataset import OfflineDataset
-from zsrl_bench.data.relabel import PhysicsRewarder, load_rewards
+from zsrl_bench.data.relabel import PhysicsRewarder, load_rewards, restored
 from zsrl_bench.envs import get_domain
 from zsrl_bench.envs.custom_reward import CustomReward
 
@@ -97,12 +97,8 @@ def custom_reward_set(dataset: OfflineDataset, domain: str, reward: CustomReward
     rows = reward_set_rows(dataset, size, seed)
     raw = dataset.raw
     if reward.kind == "physics":
-        physics = get_domain(domain).make_physics()
-        values = []
-        for row in rows:
-            physics.set_state(np.asarray(raw.physics[row], np.float64))
-            physics.forward()
-            values.append(reward.of_physics(physics))
+        values = [reward.of_physics(p) for p in restored(get_domain(domain).make_physics(),
+                                                         raw.physics[rows])]
     else:
         values = [reward.of_transition(raw.observations[row - 1], raw.actions[row],
                                        raw.observations[row]) for row in rows]

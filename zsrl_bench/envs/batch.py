@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from zsrl_bench.envs.base import DomainEnv
+from zsrl_bench.envs.cartpole import POLE
 
 
 @dataclass(frozen=True)
@@ -137,9 +138,10 @@ def _cheetah(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[
 def _cartpole(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
     """dm_control cartpole (``bounded_position``, velocity): cart position, the pole's xmat zz
     and xz, qvel; reward inputs as ``cartpole.reward_inputs``."""
-    obs = [Gather("qpos", np.array([0])), Gather("xmat", np.array([2 * 9 + 8, 2 * 9 + 2])),
+    pole = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, POLE)
+    obs = [Gather("qpos", np.array([0])), Gather("xmat", np.array([pole * 9 + 8, pole * 9 + 2])),
            Gather("qvel", np.arange(model.nv))]
-    return obs, [Gather("qpos", np.array([0])), Gather("xmat", np.array([2 * 9 + 8])),
+    return obs, [Gather("qpos", np.array([0])), Gather("xmat", np.array([pole * 9 + 8])),
                  Gather("qvel", np.array([1])), Gather("ctrl", np.array([0]))]
 
 

@@ -30,11 +30,15 @@ _TIME_LIMIT = 10.0
 SWING_UP = {"balance": False, "balance_sparse": False, "swingup": True, "swingup_sparse": True}
 
 
+POLE = "pole_1"  # the pole's body
+
+
 def reward_inputs(physics: Any) -> np.ndarray:
     """[4] what the rewards read: cart position, pole cos (xmat zz), pole angular velocity and
     the control."""
     data = physics.data
-    return np.array([data.qpos[0], data.xmat[2, 8], data.qvel[1], data.ctrl[0]])
+    pole = physics.model.name2id(POLE, "body")
+    return np.array([data.qpos[0], data.xmat[pole, 8], data.qvel[1], data.ctrl[0]])
 
 
 def rewards_from_inputs(inputs: np.ndarray) -> dict[str, Any]:

@@ -46,6 +46,12 @@ def record_failed(run_dir: Path, error: str, code: int) -> None:
                        error=recorded or error)
 
 
+def recorded_outcome(config: TrainConfig) -> str:
+    """What a cell that did not finish left in its record: its error, else its status."""
+    meta = RunRecord(run_dir_of(config)).read_meta()
+    return meta.get("error") or meta.get("status") or "see its log"
+
+
 def run_cell(config: TrainConfig) -> int:
     """Train one cell to its end in this process; returns its exit code (module docstring)."""
     from zsrl_bench.training.trainer import run_train  # torch: only in the cell's process
@@ -83,9 +89,7 @@ class CellJob:
     def __call__(self) -> int:
         code = run_cell(self.config)
         if code not in (0, EXIT_LOCKED):
-            error = RunRecord(run_dir_of(self.config)).read_meta()
-            raise RunFailed(f"cell ended with exit code {code}: "
-                            f"{error.get('error') or error.get('status') or 'see its log'}")
+            raise RunFailed(f"cell ended with exit code {code}: {recorded_outcome(self.config)}")
         return code
 
     def checkpoint(self) -> object:
@@ -110,9 +114,8 @@ class CellGroupJob:
                   if code not in (0, EXIT_LOCKED)]
         if failed:
             config, code = failed[0]
-            error = RunRecord(run_dir_of(config)).read_meta().get("error") or "see its log"
             raise RunFailed(f"{len(failed)} of {len(codes)} cells did not finish (exit code "
-                            f"{code}: {error})")
+                            f"{code}: {recorded_outcome(config)})")
         return codes
 
     def checkpoint(self) -> object:

@@ -42,7 +42,10 @@ class LaunchOptions:
 def default_workers(cells: list[Cell], cells_per_gpu: int = 1) -> int:
     """One worker per CPU core, or ``cells_per_gpu`` per GPU when the cells train on CUDA."""
     if any(str(c.config.device).startswith("cuda") for c in cells):
-        return max(1, len(visible_gpus(cells)) or 1) * cells_per_gpu
+        import torch
+
+        # plain `cuda` cells: the GPUs they are spread over; `cuda:<i>` cells: torch's count
+        return max(1, len(visible_gpus(cells)) or torch.cuda.device_count()) * cells_per_gpu
     return max(1, os.cpu_count() or 1)
 
 

@@ -40,12 +40,19 @@ def train_section(cfg: TrainConfig, overrides: dict[str, Any]) -> dict[str, Any]
     return train
 
 
-def config_yaml(cfg: TrainConfig, algorithm: dict[str, Any], defaults: dict[str, Any]) -> str:
-    """The config.yaml text of a run of ``cfg`` whose resolved method config is ``algorithm``
-    and whose defaults before ``agent.*`` overrides are ``defaults`` (both as plain dicts)."""
+def run_config(cfg: TrainConfig, algorithm: dict[str, Any], defaults: dict[str, Any]
+               ) -> dict[str, dict[str, Any]]:
+    """{"train": ..., "algorithm": ...} of a run of ``cfg`` whose resolved method config is
+    ``algorithm`` and whose defaults before ``agent.*`` overrides are ``defaults`` (plain
+    dicts): what config.yaml holds (:func:`config_yaml`)."""
     # an override equal to its default is no override: `agent.lr=<default>` is the same run
     overrides = {k: v for k, v in algorithm.items() if defaults.get(k) != v}
-    return OmegaConf.to_yaml({"train": train_section(cfg, overrides), "algorithm": algorithm})
+    return {"train": train_section(cfg, overrides), "algorithm": algorithm}
+
+
+def config_yaml(config: dict[str, dict[str, Any]]) -> str:
+    """The config.yaml text of a :func:`run_config`."""
+    return OmegaConf.to_yaml(config)
 
 
 def read_run_config(path: Path) -> dict[str, Any]:

@@ -54,7 +54,7 @@ from zsrl_bench.training.config import (
 )
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
-from zsrl_bench.training.identity import config_difference, config_yaml
+from zsrl_bench.training.identity import config_difference, config_yaml, run_config
 from zsrl_bench.training.replication import reward_tasks
 from zsrl_bench.training.tracking import Tracker, make_tracker
 
@@ -91,7 +91,7 @@ def method_defaults(cfg: TrainConfig) -> dict[str, Any]:
 def expected_config_yaml(cfg: TrainConfig) -> str:
     """The config.yaml a run of ``cfg`` writes (train options and the resolved algorithm
     config: defaults, per-run rows, preset, overrides): a grid cell's full identity."""
-    return config_yaml(cfg, to_dict(algorithm_config(cfg)), method_defaults(cfg))
+    return config_yaml(run_config(cfg, to_dict(algorithm_config(cfg)), method_defaults(cfg)))
 
 
 class Trainer:
@@ -115,7 +115,8 @@ class Trainer:
         self.record = RunRecord(cfg.run_dir or default_run_dir(cfg))
         self.dataset_path = dataset_location(cfg.source, cfg.domain, cfg.dataset,
                                              data_root(cfg.data_root))
-        self.yaml = config_yaml(cfg, to_dict(self.algo_cfg), method_defaults(cfg))
+        self.config = run_config(cfg, to_dict(self.algo_cfg), method_defaults(cfg))
+        self.yaml = config_yaml(self.config)
         self._stop = signals.StopFlag()
         self.tracker: Tracker | None = None  # logger=tensorboard|wandb, while run() trains
         # the top-right replication switch (training/replication.py): which task's reward
@@ -156,18 +157,16 @@ class Trainer:
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         # Goal domains (and the maze with z_from_goal) infer z from each task's goal observation
         # (Kitchen's robot part: dataset row 0).
+        # (a single-task reference needs neither: z names the task's learner, z_for_task)
         self.goals: dict[str, torch.Tensor] = {}
         self.reward_sets = {}
-        if per_task:
-            pass  # z names the task's learner (z_for_task): no reward set to draw
-        elif by_goal:
+        if by_goal and not per_task:
             reference = raw.observations[0]
             self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
                                                 device=self.device) for task in self.tasks}
-        else:
-            draw = cfg.seed if cfg.reward_set_seed is None else cfg.reward_set_seed
+        elif not per_task:
             self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain,
-                                           self.tasks, cfg.reward_set_size, draw,
+                                           self.tasks, cfg.reward_set_size, self.reward_set_draw,
                                            reward_of=self.reward_of,
                                            resimulate=(cfg.replicate_unscaled_actions
                                                        or cfg.replicate_resimulated_rewards),
@@ -207,6 +206,11 @@ class Trainer:
                               reward_of=self.reward_of,
                               scale_actions=not self.cfg.replicate_unscaled_actions)
 
+    @property
+    def reward_set_draw(self) -> int:
+        """The seed of the reward-inference rows: ``reward_set_seed``, else the run's seed."""
+        return self.cfg.seed if self.cfg.reward_set_seed is None else self.cfg.reward_set_seed
+
     def infer_z_from_reward(self, reward: CustomReward) -> torch.Tensor:
         """z [d] of a user's reward function, labelled on the rows a task's reward set uses."""
         if self.spec.agent_cls.per_task:
@@ -216,9 +220,8 @@ class Trainer:
         if self.domain.spec.goal_conditioned:
             raise UserError(f"domain {self.cfg.domain}'s tasks are goals: a reward= function "
                             f"needs a domain whose z comes from rewards")
-        draw = self.cfg.seed if self.cfg.reward_set_seed is None else self.cfg.reward_set_seed
         next_obs, rewards = custom_reward_set(self.dataset, self.cfg.domain, reward,
-                                              self.cfg.reward_set_size, draw)
+                                              self.cfg.reward_set_size, self.reward_set_draw)
         return self.agent.infer_z_from_rewards(next_obs, rewards)
 
     def infer_z(self) -> dict[str, torch.Tensor]:
@@ -268,28 +271,27 @@ class Trainer:
             raise self._failed(err) from err
         record.truncate_after(start)
         record.write_config(self.yaml)
-        record.update_meta(status="running", step=start, algorithm=cfg.algorithm,
-                           domain=cfg.domain, dataset=cfg.dataset, source=cfg.source,
-                           regime=regime(cfg), seed=cfg.seed, protocol=PROTOCOL_VERSION,
-                           **source_state(),
-                           packages=package_versions(), device=str(self.device),
-                           torch_threads=torch.get_num_threads(),
-                           matmul_precision=torch.get_float32_matmul_precision(),
-                           dataset_id=dataset_fingerprint(self.dataset.raw),
-                           dataset_path=str(self.dataset_path),
-                           dataset_size=self.dataset.describe(), preset=cfg.preset,
-                           variant=cfg.variant, error=None,
-                           started=record.read_meta().get("started", now()),
-                           resumed_at=start or None)
+        meta = record.update_meta(status="running", step=start, algorithm=cfg.algorithm,
+                                  domain=cfg.domain, dataset=cfg.dataset, source=cfg.source,
+                                  regime=regime(cfg), seed=cfg.seed, protocol=PROTOCOL_VERSION,
+                                  **source_state(),
+                                  packages=package_versions(), device=str(self.device),
+                                  torch_threads=torch.get_num_threads(),
+                                  matmul_precision=torch.get_float32_matmul_precision(),
+                                  dataset_id=dataset_fingerprint(self.dataset.raw),
+                                  dataset_path=str(self.dataset_path),
+                                  dataset_size=self.dataset.describe(), preset=cfg.preset,
+                                  variant=cfg.variant, error=None,
+                                  started=record.read_meta().get("started", now()),
+                                  resumed_at=start or None)
         if cfg.preset:
             overrides = self.spec.config_cls.PRESETS[cfg.preset]
             print(f"preset={cfg.preset}: {cfg.algorithm} with {overrides} (not the paper's "
                   "settings)", file=sys.stderr)
         self._step = start
-        meta = record.read_meta()
         self.tracker = make_tracker(
             cfg.logger, record, f"{cfg.algorithm}-{cfg.domain}-{cfg.dataset}-seed{cfg.seed}",
-            start, self.yaml, OmegaConf.to_container(OmegaConf.create(self.yaml)),
+            start, self.yaml, self.config,
             {k: meta.get(k) for k in ("git_commit", "git_diff_sha256", "packages", "device",
                                       "dataset_id", "dataset_path", "protocol")},
             cfg.wandb_project, cfg.wandb_mode)
