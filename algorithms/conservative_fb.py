@@ -114,6 +114,18 @@ class ConservativeFBAgent(FBAgent):
     def _alpha(self) -> torch.Tensor:
         return self.log_alpha.exp().clamp(0.0, self.cfg.alpha_max)
 
+    # Eager under compile_update: a compiled graph's outputs share one autograd node, so a
+    # backward through alpha_loss computed inside the graph would free what the F/B backward
+    # needs; here alpha_loss starts from the detached penalty and log_alpha alone.
+    @torch.compiler.disable
+    def _alpha_step(self, penalty: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One Adam step on log alpha for a detached ``penalty``: (new alpha, alpha loss)."""
+        alpha_loss = lagrange_alpha_loss(self._alpha(), penalty, self.cfg.target_penalty)
+        self.alpha_optimizer.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_optimizer.step()
+        return self._alpha().detach(), alpha_loss.detach()
+
     def extra_fb_loss(self, batch: Batch, z: torch.Tensor, f: torch.Tensor, b: torch.Tensor,
                       m_mat: torch.Tensor) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
         """alpha * penalty; with ``lagrange`` one Adam step on log alpha first (as zero-shot-rl)."""
@@ -121,13 +133,7 @@ class ConservativeFBAgent(FBAgent):
                                              m_mat)
         metrics = {"conservative_penalty": penalty, "penalty_sampled_mean": sampled_mean}
         if self.cfg.lagrange:
-            alpha_loss = lagrange_alpha_loss(self._alpha(), penalty.detach(),
-                                                       self.cfg.target_penalty)
-            self.alpha_optimizer.zero_grad(set_to_none=True)
-            alpha_loss.backward()
-            self.alpha_optimizer.step()
-            alpha = self._alpha().detach()
-            metrics["alpha_loss"] = alpha_loss
+            alpha, metrics["alpha_loss"] = self._alpha_step(penalty.detach())
         else:
             alpha = torch.tensor(self.cfg.alpha, device=self.device)
         metrics["alpha"] = alpha

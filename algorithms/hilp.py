@@ -168,6 +168,10 @@ class HILPAgent(SFAgentBase):
             return both[:n] - both[n:]
         return self.model.features(next_obs)
 
+    # Eager under compile_update: floor(log U / log gamma) of a compiled graph may round a
+    # value at an integer the other way, moving a goal by one row; eager code draws the same
+    # goals in both modes.
+    @torch.compiler.disable
     def sample_goals(self, batch: Batch) -> torch.Tensor:
         """Goals [N, o]: s_{t+k}, k ~ Geometric(1 - goal_future) >= 1 (k = 1 is s'), clipped to
         the episode; with prob. p_random_goal the next state of a uniform dataset transition.

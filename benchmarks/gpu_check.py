@@ -1,7 +1,8 @@
 """The first command to run on a GPU: every method on CUDA beside the CPU; prints one JSON object.
 
     python benchmarks/gpu_check.py [device=cuda] [preset=<name>] [updates=3] [timed=20]
-        [episodes=10] [algorithms=[fb,breeze]] [batch_size=512]
+        [episodes=10] [algorithms=[fb,breeze]] [batch_size=512] [compiled=true]
+        [compile_backend=inductor]
 
 For each learning method at its paper settings for walker (``preset=`` for smaller nets):
 twin agents from the same seed (the same weights: networks are initialised on the CPU, then
@@ -13,7 +14,13 @@ these differences include sampling: a method without draws in its update shows f
 alone. Then ``timed`` updates on the device give updates/s, and it times one FB evaluation
 (4 walker tasks x ``episodes`` episodes, batched) and one BREEZE ``act`` (40 environments,
 ``k_eval`` candidates each). It also prints peak GPU memory, the GPU's name and the
-torch/CUDA versions. Compiled updates are not built yet (``"compiled": "not built"``).
+torch/CUDA versions.
+
+With ``compiled=true`` (the default) a third twin on the device runs the same updates as
+compiled graphs (``compile_update``: inductor, CUDA graphs on CUDA): its differences from the
+eager device twin per update and in the parameters (the same device, so the same random
+stream: float error alone), the first call's seconds (tracing and code generation) and its
+updates/s beside eager's.
 
 Without CUDA, ``device=cuda`` is refused in one line (exit 2). ``device=cpu`` runs the same
 steps against the CPU twin (all differences 0), the CPU part CI runs at preset tiny.
@@ -56,6 +63,8 @@ class GpuCheckConfig:
     episodes: int = 10  # episodes per task of the FB evaluation
     batch_size: int | None = None  # None: each method's own (paper) batch size
     algorithms: list[str] = field(default_factory=list)  # default: every learning method
+    compiled: bool = True  # also a compile_update twin: its differences, compile s, updates/s
+    compile_backend: str = "inductor"  # inductor | aot_eager
     seed: int = 0
 
 
@@ -81,9 +90,52 @@ def _on(batch: Any, device: torch.device) -> Any:
                                          if getattr(batch, f.name) is not None})
 
 
+def _timed(update: Any, batches: list[Any], steps: int, device: torch.device) -> float:
+    """updates/s of ``update`` over ``steps`` updates (after 2 warm-up updates)."""
+    for batch in batches[:2]:  # warm-up: allocator, lazy init, kernel selection, CUDA graphs
+        update(batch)
+    _sync(device)
+    began = time.perf_counter()
+    for step in range(steps):
+        update(batches[step % len(batches)])
+    _sync(device)
+    return round(steps / (time.perf_counter() - began), 3)
+
+
+def _param_diff(a: Any, b: Any) -> float:
+    return max(float((p.detach().cpu() - q.detach().cpu()).abs().max()) for p, q in
+               zip(a.model.parameters(), b.model.parameters(), strict=True))
+
+
+def check_compiled(name: str, cfg: GpuCheckConfig, device: torch.device,
+                   device_batches: list[Any]) -> dict[str, Any]:
+    """An eager and a compile_update twin on ``device`` from the same seed: per-update metric
+    differences, the parameter difference, the first (compiling) call's seconds, updates/s."""
+    from zsrl_bench.training.compiled import compiled_update
+
+    torch._dynamo.reset()
+    eager, twin = _agent(name, cfg, device), _agent(name, cfg, device)
+    update = compiled_update(twin.update, device, cfg.compile_backend)
+    metric_diffs, first_call_s = [], 0.0
+    for step in range(cfg.updates):
+        batch = device_batches[step % len(device_batches)]
+        began = time.perf_counter()
+        compiled = {k: float(v) for k, v in update(batch).items()}
+        if step == 0:
+            first_call_s = round(time.perf_counter() - began, 2)
+        reference = eager.update(batch)
+        metric_diffs.append({k: abs(compiled[k] - float(reference[k])) for k in reference})
+    return {"backend": cfg.compile_backend, "first_call_s": first_call_s,
+            "metric_abs_diff_per_update": metric_diffs,
+            "max_param_abs_diff": _param_diff(eager, twin),
+            "generator_equal": torch.equal(eager.generator.get_state(),
+                                           twin.generator.get_state()),
+            "updates_per_s": _timed(update, device_batches, cfg.timed, device)}
+
+
 def check_method(name: str, cfg: GpuCheckConfig, device: torch.device) -> dict[str, Any]:
     """Twin agents on the device and the CPU: per-update metric differences, the parameter
-    difference after them, then updates/s on the device."""
+    difference after them, then updates/s on the device (and the compiled twin's figures)."""
     cpu = torch.device("cpu")
     twin, here = _agent(name, cfg, device), _agent(name, cfg, cpu)
     spec = get_domain(DOMAIN).spec
@@ -94,20 +146,14 @@ def check_method(name: str, cfg: GpuCheckConfig, device: torch.device) -> dict[s
         batch = batches[step % len(batches)]
         on_device, on_cpu = twin.update(_on(batch, device)), here.update(batch)
         metric_diffs.append({k: abs(float(on_device[k]) - float(on_cpu[k])) for k in on_cpu})
-    param_diff = max(float((p.detach().cpu() - q.detach()).abs().max()) for p, q in
-                     zip(twin.model.parameters(), here.model.parameters(), strict=True))
+    param_diff = _param_diff(twin, here)
     device_batches = [_on(b, device) for b in batches]
-    for batch in device_batches[:2]:  # warm-up: allocator, lazy init, kernel selection
-        twin.update(batch)
-    _sync(device)
-    began = time.perf_counter()
-    for step in range(cfg.timed):
-        twin.update(device_batches[step % len(device_batches)])
-    _sync(device)
-    elapsed = time.perf_counter() - began
-    return {"batch_size": here.cfg.batch_size, "metric_abs_diff_per_update": metric_diffs,
-            "max_param_abs_diff": param_diff,
-            "updates_per_s": round(cfg.timed / elapsed, 3), "compiled": "not built"}
+    out = {"batch_size": here.cfg.batch_size, "metric_abs_diff_per_update": metric_diffs,
+           "max_param_abs_diff": param_diff,
+           "updates_per_s": _timed(twin.update, device_batches, cfg.timed, device)}
+    if cfg.compiled:
+        out["compiled"] = check_compiled(name, cfg, device, device_batches)
+    return out
 
 
 def time_fb_evaluation(cfg: GpuCheckConfig, device: torch.device) -> dict[str, Any]:

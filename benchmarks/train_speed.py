@@ -2,6 +2,7 @@
 
     python benchmarks/train_speed.py [algorithm=<name>] [batch_size=512] [device=cpu] [steps=20]
         [warmup=3] [eval=false] [eval_episodes=10] [preset=<name>] [threads=<n>]
+        [compiled=false] [compile_backend=inductor] [gemm_floor=true]
 
 Each method is built with its paper settings for walker (obs 24, action 6; per-domain defaults
 applied as the trainer does, then ``batch_size``) and updated on synthetic random batches that
@@ -27,6 +28,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -56,6 +58,9 @@ class SpeedConfig:
     eval_episodes: int = 10  # episodes per walker task for eval=true
     preset: str | None = None  # a method preset (e.g. tiny for a smoke run); None: paper nets
     threads: int | None = None  # torch.set_num_threads; None: torch's default
+    compiled: bool = False  # also time the compile_update form beside eager
+    compile_backend: str = "inductor"  # inductor | aot_eager
+    gemm_floor: bool = True  # the update's matmul FLOPs and their time alone (module docstring)
     seed: int = 0
 
 
@@ -133,13 +138,78 @@ def time_eval(agent: Any, z_dim: int, episodes: int, seed: int,
     return out
 
 
-def bench(cfg: SpeedConfig) -> dict[str, Any]:
-    """Updates/s, peak memory and (optionally) evaluation time of ``cfg.algorithm``."""
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    device = torch.device(cfg.device)
-    if device.type == "cuda":
-        torch.cuda.reset_peak_memory_stats(device)
+_MATMULS = {"mm", "addmm", "bmm", "baddbmm"}
+
+
+class _MatmulRecorder(TorchDispatchMode):
+    """Records (op name, operand shapes) of every matrix product dispatched while active."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[str, tuple[tuple[int, ...], ...]]] = []
+
+    def __torch_dispatch__(self, func: Any, types: Any, args: Any = (), kwargs: Any = None
+                           ) -> Any:
+        name = func.overloadpacket.__name__
+        if name in _MATMULS:
+            operands = args[1:3] if name in ("addmm", "baddbmm") else args[:2]
+            self.calls.append((name, tuple(tuple(t.shape) for t in operands)))
+        return func(*args, **(kwargs or {}))
+
+
+def _matmul_flops(shapes: tuple[tuple[int, ...], ...]) -> int:
+    """2 x (batch) x m x k x n for [(b,) m, k] @ [(b,) k, n]."""
+    a, b = shapes
+    batch = a[0] if len(a) == 3 else 1
+    return 2 * batch * a[-2] * a[-1] * b[-1]
+
+
+def _time_matmul(shapes: tuple[tuple[int, ...], ...], device: torch.device,
+                 repeats: int = 20) -> float:
+    """Seconds of one product of these shapes alone (the median of ``repeats``)."""
+    a, b = (torch.randn(s, device=device) for s in shapes)
+    product = torch.bmm if len(shapes[0]) == 3 else torch.mm
+    product(a, b)
+    times = []
+    for _ in range(repeats):
+        _sync(device)
+        began = time.perf_counter()
+        product(a, b)
+        _sync(device)
+        times.append(time.perf_counter() - began)
+    return sorted(times)[len(times) // 2]
+
+
+def gemm_floor(update: Any, batch: Batch, device: torch.device) -> dict[str, Any]:
+    """One update's matrix products (recorded while it runs) and their time alone."""
+    recorder = _MatmulRecorder()
+    with recorder:
+        update(batch)
+    counts: dict[tuple[tuple[int, ...], ...], int] = {}
+    for _, shapes in recorder.calls:
+        counts[shapes] = counts.get(shapes, 0) + 1
+    seconds = sum(n * _time_matmul(shapes, device) for shapes, n in counts.items())
+    flops = sum(n * _matmul_flops(shapes) for shapes, n in counts.items())
+    return {"matmuls": len(recorder.calls), "distinct_shapes": len(counts),
+            "gflop": round(flops / 1e9, 3), "seconds": round(seconds, 5),
+            "gflop_per_s": round(flops / 1e9 / seconds, 2) if seconds else None,
+            "updates_per_s": round(1 / seconds, 2) if seconds else None}
+
+
+def _timed(update: Any, batches: list[Batch], cfg: SpeedConfig, device: torch.device
+           ) -> tuple[float, dict[str, torch.Tensor]]:
+    """(updates/s over ``cfg.steps`` updates after ``cfg.warmup``, the last metrics)."""
+    for step in range(cfg.warmup):
+        update(batches[step % N_BATCHES])
+    _sync(device)
+    began = time.perf_counter()
+    for step in range(cfg.steps):
+        metrics = update(batches[step % N_BATCHES])
+    _sync(device)
+    return cfg.steps / (time.perf_counter() - began), metrics
+
+
+def _build(cfg: SpeedConfig, device: torch.device) -> tuple[Any, Any, SimpleNamespace]:
     spec = get_domain(DOMAIN).spec
     algo_cfg = algorithm_config(TrainConfig(algorithm=cfg.algorithm, domain=DOMAIN,
                                             preset=cfg.preset,
@@ -148,15 +218,58 @@ def bench(cfg: SpeedConfig) -> dict[str, Any]:
                                                   device, cfg.seed)
     data = synthetic_dataset(spec.obs_dim, spec.action_dim, device)
     agent.prepare(data)
-    batches = synthetic_batches(data, spec.action_dim, cfg.batch_size, device)
-    for step in range(cfg.warmup):
-        agent.update(batches[step % N_BATCHES])
+    return agent, algo_cfg, data
+
+
+def compiled_speed(cfg: SpeedConfig, device: torch.device, batches: list[Batch],
+                   eager: Any, floor: dict[str, Any] | None) -> dict[str, Any]:
+    """The compile_update form of a second agent from the same seed, taking the batches
+    ``eager`` took, in its order: first call s, updates/s over the last ``cfg.steps``, fraction
+    of the floor, and the parameter difference from ``eager`` at the end."""
+    from zsrl_bench.training.compiled import compiled_update
+
+    agent, _, _ = _build(cfg, device)
+    update = compiled_update(agent.update, device, cfg.compile_backend)
+    turned = batches[1:] + batches[:1]  # what _timed got after the floor's update (batch 0)
+    order = ([batches[0]] if floor is not None else []) + \
+        [turned[i % N_BATCHES] for i in range(cfg.warmup)] + \
+        [turned[i % N_BATCHES] for i in range(cfg.steps)]
+    began = time.perf_counter()
+    update(order[0])
+    first_call = time.perf_counter() - began
+    for batch in order[1:-cfg.steps]:
+        update(batch)
     _sync(device)
     began = time.perf_counter()
-    for step in range(cfg.steps):
-        metrics = agent.update(batches[step % N_BATCHES])
+    for batch in order[-cfg.steps:]:
+        update(batch)
     _sync(device)
-    elapsed = time.perf_counter() - began
+    per_s = cfg.steps / (time.perf_counter() - began)
+    out: dict[str, Any] = {
+        "backend": cfg.compile_backend, "first_call_s": round(first_call, 2),
+        "updates_per_s": round(per_s, 3),
+        "max_param_abs_diff_vs_eager": max(
+            float((p.detach() - q.detach()).abs().max())
+            for p, q in zip(agent.model.parameters(), eager.model.parameters(), strict=True))}
+    if floor is not None and floor["updates_per_s"]:
+        out["fraction_of_gemm_floor"] = round(per_s / floor["updates_per_s"], 4)
+    return out
+
+
+def bench(cfg: SpeedConfig) -> dict[str, Any]:
+    """Updates/s, peak memory and (optionally) evaluation time of ``cfg.algorithm``."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    device = torch.device(cfg.device)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    spec = get_domain(DOMAIN).spec
+    agent, algo_cfg, data = _build(cfg, device)
+    batches = synthetic_batches(data, spec.action_dim, cfg.batch_size, device)
+    # the floor's recorded update comes first, so a compiled twin can take the same updates
+    floor = gemm_floor(agent.update, batches[0], device) if cfg.gemm_floor else None
+    per_s, metrics = _timed(agent.update, batches[1:] + batches[:1], cfg, device)
+    elapsed = cfg.steps / per_s
     finite = all(bool(torch.isfinite(v)) for v in metrics.values())
     memory, memory_kind = peak_memory_mib(device)
     result: dict[str, Any] = {
@@ -168,6 +281,12 @@ def bench(cfg: SpeedConfig) -> dict[str, Any]:
         "metrics_finite": finite, "torch": torch.__version__, "threads": torch.get_num_threads(),
         "machine": platform.processor() or platform.machine(),
     }
+    if floor is not None:
+        result["gemm_floor"] = floor
+        if floor["updates_per_s"]:
+            result["fraction_of_gemm_floor"] = round(per_s / floor["updates_per_s"], 4)
+    if cfg.compiled:
+        result["compiled"] = compiled_speed(cfg, device, batches, agent, floor)
     if device.type == "cuda":
         result["gpu"] = torch.cuda.get_device_name(device)
     if cfg.eval:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -127,10 +128,10 @@ def interrupt_at_update(trainer, n: int, monkeypatch) -> None:
     monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
 
 
-def tiny_walker_run(root: Path, steps: int = 4, eval_episodes: int = 1) -> Path:
+def tiny_walker_run(root: Path, steps: int = 4, eval_episodes: int = 1, **options: Any) -> Path:
     """Collect 2 random walker episodes under ``root/data`` and train a tiny FB run on them into
-    ``root/results`` (its default folder, runs/walker/local-random/full/fb/seed_0); returns the
-    run folder."""
+    ``root/results`` (its default folder, runs/walker/local-random/full/fb/seed_0), with other
+    ``TrainConfig`` ``options``; returns the run folder."""
     from zsrl_bench.data.collect import collect
     from zsrl_bench.training.trainer import TrainConfig, Trainer
 
@@ -138,6 +139,7 @@ def tiny_walker_run(root: Path, steps: int = 4, eval_episodes: int = 1) -> Path:
     cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
                       steps=steps, eval_every=steps, eval_episodes=eval_episodes, log_every=2,
                       tasks=["stand"], preset="tiny", reward_set_size=300, progress=False,
-                      results_root=str(root / "results"), data_root=str(root / "data"))
+                      results_root=str(root / "results"), data_root=str(root / "data"),
+                      **options)
     Trainer(cfg).run()
     return root / "results/runs/walker/local-random/full/fb/seed_0"

@@ -33,6 +33,37 @@ def test_train_speed_times_every_method(name: str) -> None:
     assert out["parameters"] > 0
 
 
+def test_train_speed_measures_the_gemm_floor_and_the_compiled_update() -> None:
+    """FB's update at batch 32: its recorded matmuls carry the FLOPs of its layers (F's first
+    layer alone is 2 x 32 x (obs + action) x width, forward), they take less time alone than
+    the whole update, and the compiled twin takes the same updates (tiny differences only)."""
+    speed = load("train_speed")
+    out = speed.bench(speed.SpeedConfig(algorithm="fb", preset="tiny", batch_size=32, steps=3,
+                                        warmup=1, threads=1, compiled=True,
+                                        compile_backend="aot_eager"))
+    floor = out["gemm_floor"]
+    assert floor["matmuls"] > 20 and floor["gflop"] > 0  # F, B, actor: forward and backward
+    assert 0 < out["fraction_of_gemm_floor"] < 1.0  # nothing runs faster than its matmuls alone
+    compiled = out["compiled"]
+    assert compiled["updates_per_s"] > 0 and compiled["first_call_s"] > 0
+    assert compiled["max_param_abs_diff_vs_eager"] < 1e-4
+
+
+def test_the_matmul_recorder_counts_flops_of_known_shapes() -> None:
+    import torch
+
+    speed = load("train_speed")
+    a, b, c = torch.randn(4, 3), torch.randn(3, 5), torch.randn(2, 4, 3)
+    recorder = speed._MatmulRecorder()
+    with recorder:
+        torch.mm(a, b)
+        torch.nn.functional.linear(a, b.T, torch.zeros(5))  # addmm
+        torch.bmm(c, torch.randn(2, 3, 6))
+    assert [name for name, _ in recorder.calls] == ["mm", "addmm", "bmm"]
+    assert [speed._matmul_flops(shapes) for _, shapes in recorder.calls] == [
+        2 * 4 * 3 * 5, 2 * 4 * 3 * 5, 2 * 2 * 4 * 3 * 6]
+
+
 def test_gpu_check_cpu_part_runs_every_method(capsys: pytest.CaptureFixture) -> None:
     """The CPU part of the first-GPU script, CI-sized: every method's twin on the CPU matches
     exactly, and the FB evaluation and BREEZE act timings come out."""
@@ -40,14 +71,19 @@ def test_gpu_check_cpu_part_runs_every_method(capsys: pytest.CaptureFixture) -> 
 
     check = load("gpu_check")
     assert check.main(["device=cpu", "preset=tiny", "updates=2", "timed=2", "episodes=1",
-                       "batch_size=32"]) == 0
+                       "batch_size=32", "compile_backend=aot_eager"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert sorted(out["methods"]) == registry.learning_names()
     for name, result in out["methods"].items():
         assert result["max_param_abs_diff"] == 0.0, name
         assert all(v == 0.0 for step in result["metric_abs_diff_per_update"]
                    for v in step.values()), name
-        assert result["updates_per_s"] > 0 and result["compiled"] == "not built"
+        compiled = result["compiled"]  # the compile_update twin, beside eager on the CPU
+        assert result["updates_per_s"] > 0 and compiled["updates_per_s"] > 0, name
+        # the first update starts from equal weights: float error only (later ones may also
+        # differ by Adam's steps on noise-level gradients: tests/test_compiled_update.py)
+        assert compiled["generator_equal"], name
+        assert max(compiled["metric_abs_diff_per_update"][0].values()) < 1e-4, name
     assert out["fb_evaluation"]["tasks"] == 4 and out["breeze_act"]["envs"] == 40
 
 

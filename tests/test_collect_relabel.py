@@ -105,6 +105,28 @@ def test_collect_progress_reports_each_episode(tmp_path):
     assert episode_return == pytest.approx(float(read_episode(path)["reward"].sum()), rel=1e-5)
 
 
+def test_sorted_file_names_are_the_collection_order(tmp_path, monkeypatch):
+    """Readers take episodes in sorted file-name order (as ExORL's loaders); with 12 episodes in
+    one second, ExORL-style names would sort ..._10_ before ..._2_, so a dataset's rows would
+    depend on the machine's speed. Every stamp here is one clock second (a frozen clock)."""
+    import datetime
+
+    from zsrl_bench.data import exorl
+
+    frozen = datetime.datetime(2026, 1, 1, 12, 0, 0)
+
+    class FrozenClock(datetime.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return frozen
+
+    monkeypatch.setattr(exorl.datetime, "datetime", FrozenClock)
+    collect("point_mass_maze", "random", 7, tmp_path, seed=0, dataset="order")
+    collect("point_mass_maze", "random", 12, tmp_path, seed=0, dataset="order")  # grown later
+    files = episode_files(tmp_path / "local" / "point_mass_maze" / "order")
+    assert [episode_index(p) for p in files] == list(range(12))
+
+
 @pytest.mark.parametrize("domain", ["walker", "quadruped", "jaco"])
 def test_vectorised_relabel_equals_per_state_task_rewards(collected_episodes, domain):
     spec = get_domain(domain).spec

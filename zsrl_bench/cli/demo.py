@@ -1,12 +1,12 @@
-"""``make demo``: the six methods and the uniform floor compared on one small walker dataset.
+"""``make demo``: the six methods and the uniform floor compared on one small cartpole dataset.
 
-The demo grid (``zsrl_bench/launch/grids/demo.yaml``) collects a small RND walker dataset
-(URLB's RND collector with the ``cpu`` preset; cached: a second demo reuses it), trains FB,
-VCFB, MCFB, SF-LAP, HILP and BREEZE with their ``demo`` presets (smaller networks and batch, and
-a few thousand updates instead of the paper's 1M) plus the uniform-random floor, two seeds each,
-through the local launcher, then builds the report from the run records and prints the
-method-by-task tables (methods as columns, as the paper's Table 1), the aggregate IQM with 95 %
-CIs, each method's margin over the floor, and the path of the one-page report.
+The demo grid (``zsrl_bench/launch/grids/demo.yaml``) collects a small random-policy cartpole
+dataset (seconds; cached: a second demo reuses it), trains FB, VCFB, MCFB, SF-LAP, HILP and
+BREEZE with small presets (smaller networks and batch, and hundreds to a few thousand updates
+instead of the paper's 1M) plus the uniform-random floor, two seeds each, through the local
+launcher, then builds the report from the run records and prints the method-by-task tables
+(methods as columns, as the paper's Table 1), the aggregate IQM with 95 % CIs, each method's
+IQM margin over the floor and whether their CIs are apart, and the path of the one-page report.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from zsrl_bench.cli.grid_commands import GridConfig, ReportConfig, run_grid, run
 from zsrl_bench.core.paths import results_root
 from zsrl_bench.launch.grid import load_grid
 
-DEMO_REPS = 2000  # bootstrap replications: enough for a demo, 50,000 for real reports
+DEMO_REPS = 1000  # bootstrap replications: enough for a demo, 50,000 for real reports
 FLOOR = "uniform"
 
 
@@ -33,13 +33,18 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def floor_margins(tables: Path, protocol: str) -> dict[str, float]:
-    """Each method's domain score minus the floor's, from the report's domain table."""
-    rows = _rows(tables / f"domains_full_{protocol}.csv")
-    score = {r["method"]: float(r["mean"]) for r in rows}
-    if FLOOR not in score:
+def floor_margins(tables: Path, protocol: str) -> dict[str, tuple[float, bool]]:
+    """Each method's aggregate IQM minus the floor's, and whether the method's 95 % CI lies
+    above the floor's (clear of it beyond the seed and task spread the bootstrap resamples),
+    from the report's aggregate table: {method: (margin, clear)}."""
+    rows = [r for r in _rows(tables / "aggregate_iqm_full.csv") if r["protocol"] == protocol]
+    by_method = {r["method"]: r for r in rows}
+    floor = by_method.get(FLOOR)
+    if floor is None:
         return {}
-    return {m: s - score[FLOOR] for m, s in score.items() if m != FLOOR}
+    return {m: (float(r["iqm"]) - float(floor["iqm"]),
+                float(r["ci_low"]) > float(floor["ci_high"]))
+            for m, r in by_method.items() if m != FLOOR}
 
 
 def aggregate_lines(tables: Path) -> list[str]:
@@ -72,10 +77,11 @@ def main() -> int:
     print("\n".join(aggregate_lines(tables)))
     for protocol in ("best", "last"):
         margins = floor_margins(tables, protocol)
-        text = ", ".join(f"{m} {v:+.0f}" for m, v in margins.items())
-        above = sum(v > 0 for v in margins.values())
-        print(f"domain score minus the {FLOOR} floor ({protocol}): {text} "
-              f"({above}/{len(margins)} above the floor)")
+        text = ", ".join(f"{m} {v:+.3f}{'' if clear else ' (CIs overlap)'}"
+                         for m, (v, clear) in margins.items())
+        clear = sum(c for _, c in margins.values())
+        print(f"aggregate IQM minus the {FLOOR} floor ({protocol}): {text} "
+              f"({clear}/{len(margins)} with 95 % CIs above the floor's)")
     _say(f"done in {time.perf_counter() - began:.0f} s; one-page report: {out / 'report.html'}")
     return 0
 

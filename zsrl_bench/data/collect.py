@@ -38,6 +38,8 @@ from zsrl_bench.data.exorl import (
     buffer_dir,
     episode_index,
     episode_name,
+    episode_time,
+    next_episode_time,
     read_episode,
     write_episode,
 )
@@ -219,6 +221,7 @@ def collect(domain: str, policy_name: str, episodes: int, root: Path, seed: int 
                 checkpoint="collector/agent.pt" if policy.stateful else None,
                 sessions=int(meta.get("sessions", 0)) + 1, requested_episodes=episodes)
     meta.setdefault("created", now())
+    stamp = max((t for _, p in stored if (t := episode_time(p)) is not None), default=None)
     for index in range(start, episodes):
         policy.begin_episode(index)
         # A fresh env per episode keeps episode i's initial state a function of (seed, i).
@@ -228,7 +231,8 @@ def collect(domain: str, policy_name: str, episodes: int, root: Path, seed: int 
         episode = run_episode(env, policy)
         elapsed = time.perf_counter() - episode_began
         length = len(episode["observation"]) - 1
-        write_episode(buffer / episode_name(index, length), episode)
+        stamp = next_episode_time(stamp)  # increasing: sorted names are the collection order
+        write_episode(buffer / episode_name(index, length, stamp), episode)
         done = index + 1
         if policy.stateful and ((done - start) % checkpoint_every == 0 or done == episodes):
             _save_checkpoint(policy, policy_name, seed, dataset_path, done)

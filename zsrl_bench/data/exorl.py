@@ -53,6 +53,25 @@ def episode_name(index: int, length: int, when: datetime.datetime | None = None)
     return f"{stamp}_{index}_{length}.npz"
 
 
+def episode_time(path: Path) -> datetime.datetime | None:
+    """The time stamp encoded in an ExORL file name, or None for other names."""
+    match = _NAME.match(path.name)
+    return datetime.datetime.strptime(match["stamp"], "%Y%m%dT%H%M%S") if match else None
+
+
+def next_episode_time(previous: datetime.datetime | None) -> datetime.datetime:
+    """Now, to the second, or one second after ``previous`` when now is not later.
+
+    Readers order episodes by sorted file name, as ExORL's loaders do, and within one second
+    ``..._10_1000.npz`` sorts before ``..._9_1000.npz``; stamps that increase with every episode
+    make that order the collection order, whatever the machine's speed (so a collected dataset's
+    rows, and every run on it, do not depend on how many episodes fitted in a second)."""
+    when = datetime.datetime.now().replace(microsecond=0)
+    if previous is not None and when <= previous:
+        when = previous + datetime.timedelta(seconds=1)
+    return when
+
+
 def episode_index(path: Path) -> int | None:
     """The episode index encoded in an ExORL file name, or None for other names."""
     match = _NAME.match(path.name)

@@ -56,6 +56,12 @@ class TrainConfig:
                                       "reward-labelled samples")
     matmul_precision: str = option("highest", "float32 matmuls: highest (as the references "
                                               "run) | high (TF32 on GPUs) | medium")
+    compile_update: bool = option(False, "run each update as torch.compile graphs (forward, "
+                                         "backward, optimizer steps, Polyak; CUDA graphs on "
+                                         "CUDA): equal to eager within float tolerance, same "
+                                         "random stream; off by default (docs/benchmarks.md)")
+    compile_backend: str = option("inductor", "compile_update's backend: inductor | aot_eager "
+                                              "(the captured graphs on eager kernels)")
     threads: int | None = option(None, "torch's CPU threads for this run; default: as the "
                                        "launcher splits the cores (cores / workers), else all")
     logger: str = option("none", "mirror the run record to none | tensorboard "
@@ -161,6 +167,8 @@ def check_train_config(cfg: TrainConfig) -> None:
         raise ConfigError(str(err)) from None
     if cfg.matmul_precision not in ("highest", "high", "medium"):
         raise ConfigError(f"matmul_precision={cfg.matmul_precision}: use highest, high or medium")
+    if cfg.compile_backend not in ("inductor", "aot_eager"):
+        raise ConfigError(f"compile_backend={cfg.compile_backend}: use inductor or aot_eager")
     if cfg.logger not in ("none", "tensorboard", "wandb"):
         raise ConfigError(f"logger={cfg.logger}: use none, tensorboard or wandb")
     if cfg.wandb_mode not in ("offline", "online", "disabled"):

@@ -44,6 +44,7 @@ from zsrl_bench.records.runs import (
     source_state,
     with_legacy_values,
 )
+from zsrl_bench.training.compiled import compiled_update
 from zsrl_bench.training.config import (
     EvalConfig,
     TrainConfig,
@@ -154,6 +155,9 @@ class Trainer:
                                                 self.dataset.action_dim, self.device, cfg.seed,
                                                 **extra)
         self.agent.prepare(self.dataset)  # what the method needs of the data (most: nothing)
+        # compile_update: the same update as compiled graphs (built lazily, on the first call)
+        self.update = (compiled_update(self.agent.update, self.device, cfg.compile_backend)
+                       if cfg.compile_update else self.agent.update)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         # Goal domains (and the maze with z_from_goal) infer z from each task's goal observation
         # (Kitchen's robot part: dataset row 0).
@@ -341,7 +345,7 @@ class Trainer:
         for step in range(start + 1, cfg.steps + 1):
             self._stop.check()
             self._step = step
-            metrics = self.agent.update(self.dataset.sample(self.batch_size, self.generator))
+            metrics = self.update(self.dataset.sample(self.batch_size, self.generator))
             bar.update(1)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 row = {"step": step, **{k: float(v) for k, v in metrics.items()}}
