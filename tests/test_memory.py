@@ -72,3 +72,42 @@ def test_dry_run_prints_the_estimate(fake_dataset: Path, capsys: pytest.CaptureF
 def test_no_estimate_without_data(tmp_path: Path) -> None:
     (tmp_path / "mem.yaml").write_text(GRID)
     assert memory.estimate(grid_cells(tmp_path)) is None
+
+
+def cuda_grid(root: Path) -> None:
+    (root / "mem.yaml").write_text(GRID + "train:\n  device: cuda\n")
+
+
+def test_gpu_estimate_counts_a_dataset_copy_per_cell(fake_dataset: Path) -> None:
+    """On a GPU nothing is shared: each cell holds its dataset, its tensors and a CUDA
+    context, so cells_per_gpu=3 needs three times one cell."""
+    assert memory.gpu_estimate(grid_cells(fake_dataset), 2, gpu_gib=80.0) is None  # CPU cells
+    cuda_grid(fake_dataset)
+    found = memory.gpu_estimate(grid_cells(fake_dataset), 3, gpu_gib=80.0)
+    rows, row_bytes = 5000 * 1001, 4 * (78 + 12)
+    assert found.dataset_gib == pytest.approx(rows * (row_bytes + 16) / memory.GIB)
+    assert found.tensors_gib == pytest.approx(memory.PROCESS_GIB["breeze"]
+                                              - memory.PROCESS_BASE_GIB)
+    assert found.need_gib() == pytest.approx(3 * (found.dataset_gib + found.tensors_gib
+                                                  + memory.CUDA_CONTEXT_GIB))
+    assert found.fits() and not memory.gpu_estimate(grid_cells(fake_dataset), 40,
+                                                    gpu_gib=80.0).fits()
+
+
+def test_more_cells_per_gpu_than_fit_are_refused_and_the_dry_run_shows_the_gpu_line(
+        fake_dataset: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture) -> None:
+    cuda_grid(fake_dataset)
+    monkeypatch.setattr(memory, "gpu_total_gib", lambda: 10.0)
+    monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0")
+    one = memory.gpu_estimate(grid_cells(fake_dataset), 1).per_cell_gib
+    fit = int(10.0 // one)
+    with pytest.raises(UserError, match=rf"GPU memory estimate: 8 cell\(s\) per GPU.*of 10.0 "
+                                        rf"GiB: more than one GPU holds; pass cells_per_gpu={fit}"):
+        check_memory(grid_cells(fake_dataset), GridConfig(grid=str(fake_dataset / "mem.yaml"),
+                                                          cells_per_gpu=8))
+    assert cli.main(["grid", f"grid={fake_dataset / 'mem.yaml'}", "dry_run=true",
+                     "cells_per_gpu=2", f"data_root={fake_dataset / 'data'}"]) == 0
+    err = capsys.readouterr().err
+    assert "GPU memory estimate: 2 cell(s) per GPU" in err
+    assert "GPU slots: GPU 0 <- worker 0, 1" in err

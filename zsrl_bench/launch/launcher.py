@@ -72,20 +72,28 @@ def gpu_slots(cells: list[Cell], options: LaunchOptions) -> str | None:
 
 
 def memory_note(cells: list[Cell], options: LaunchOptions) -> str:
-    """The memory estimate line of a local launch (or why there is none yet)."""
-    from zsrl_bench.launch.memory import estimate
+    """The memory estimate line of a local launch (or why there is none yet), and the GPU
+    memory line when its cells train on CUDA."""
+    from zsrl_bench.launch.memory import estimate, gpu_estimate
 
     found = estimate(cells)
     if found is None:
         return "memory estimate: no dataset of the grid is on disk yet"
-    return found.describe(options.workers or default_workers(cells, options.cells_per_gpu))
+    note = found.describe(options.workers or default_workers(cells, options.cells_per_gpu))
+    on_gpu = gpu_estimate(cells, options.cells_per_gpu)
+    return note if on_gpu is None else f"{note}\n{on_gpu.describe()}"
 
 
 def check_memory(cells: list[Cell], options: LaunchOptions) -> None:
     """Refuse a default worker count that the machine's memory cannot hold (an explicit
-    ``workers=N`` is the user's call)."""
-    from zsrl_bench.launch.memory import estimate
+    ``workers=N`` is the user's call), and ``cells_per_gpu`` cells that one GPU cannot hold."""
+    from zsrl_bench.launch.memory import estimate, gpu_estimate
 
+    on_gpu = gpu_estimate(cells, options.cells_per_gpu)
+    if on_gpu is not None and not on_gpu.fits():
+        fit = int(on_gpu.gpu_gib // on_gpu.per_cell_gib) if on_gpu.gpu_gib else 0
+        raise UserError(f"{on_gpu.describe()}: more than one GPU holds; pass cells_per_gpu="
+                        f"{max(fit, 1)}" + ("" if fit >= 1 else " (even one may not fit)"))
     if options.workers is not None:
         return
     found = estimate(cells)

@@ -6,6 +6,10 @@ estimate counts the grid's largest dataset once, plus per worker its private par
 with its networks and optimizer state and, for a method whose ``prepare`` computes the dataset's
 statistics (``Agent.prepare_copies_observations``: BREEZE), their one-off copy of the
 observations and actions of every transition.
+
+On a GPU nothing is shared: each cell's process copies its dataset arrays and index onto its
+device and holds its own CUDA context, so ``cells_per_gpu`` cells need that many times one
+cell's GPU memory (:func:`gpu_estimate`).
 """
 
 from __future__ import annotations
@@ -27,6 +31,11 @@ GIB = 2**30
 PROCESS_GIB = {"fb": 0.8, "vcfb": 1.1, "mcfb": 1.2, "sf_lap": 0.8, "hilp": 0.7, "breeze": 2.5,
                "uniform": 0.4}
 PRESET_PROCESS_GIB = 0.5
+# A CPU process's RSS without tensors (interpreter, torch, simulators), measured with a uniform
+# run's peak: PROCESS_GIB less it approximates a method's tensors (weights, optimizer state,
+# activations), which a CUDA run holds on its GPU; not yet measured on a GPU (gpu_check)
+PROCESS_BASE_GIB = 0.35
+CUDA_CONTEXT_GIB = 0.5  # a process's CUDA context and cuBLAS workspace, typical
 _EPISODE_NAME = re.compile(r".*_(\d+)\.npz$")  # ExORL: <time>_<index>_<length>.npz
 
 
@@ -86,8 +95,36 @@ def copies_observations(method: str) -> bool:
         return True
 
 
-def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
-    """The estimate for running ``cells`` locally; None when no dataset's size is known yet."""
+@dataclass(frozen=True)
+class GpuMemoryEstimate:
+    """GiB one cuda cell needs on its GPU (dataset copy + tensors + CUDA context), the cells
+    that share a GPU, and the GPU's size (None where torch sees no GPU)."""
+
+    dataset_gib: float
+    tensors_gib: float
+    cells_per_gpu: int
+    gpu_gib: float | None
+
+    @property
+    def per_cell_gib(self) -> float:
+        return self.dataset_gib + self.tensors_gib + CUDA_CONTEXT_GIB
+
+    def need_gib(self) -> float:
+        return self.cells_per_gpu * self.per_cell_gib
+
+    def fits(self) -> bool:
+        return self.gpu_gib is None or self.need_gib() <= self.gpu_gib
+
+    def describe(self) -> str:
+        size = f"{self.gpu_gib:.1f} GiB" if self.gpu_gib is not None else "(GPU size unknown here)"
+        return (f"GPU memory estimate: {self.cells_per_gpu} cell(s) per GPU x "
+                f"{self.per_cell_gib:.1f} GiB ({self.dataset_gib:.1f} dataset copy + "
+                f"{self.tensors_gib:.1f} tensors + {CUDA_CONTEXT_GIB:.1f} CUDA context) = "
+                f"{self.need_gib():.1f} GiB of {size}")
+
+
+def _largest_dataset(cells: Sequence[Cell]) -> tuple[int, int, str] | None:
+    """(rows, bytes per row, "source/domain/dataset") of the largest dataset on disk."""
     from zsrl_bench.envs import get_domain
 
     sized: dict[tuple[str, str, str], tuple[int, int]] = {}
@@ -103,10 +140,44 @@ def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
     if not sized:
         return None
     largest = max(sized, key=lambda k: sized[k][0] * sized[k][1])
-    rows, row_bytes = sized[largest]
-    process = max(PRESET_PROCESS_GIB if c.config.preset else
-                  PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
+    return (*sized[largest], "/".join(largest))
+
+
+def _process_gib(cells: Sequence[Cell]) -> float:
+    return max(PRESET_PROCESS_GIB if c.config.preset else
+               PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
+
+
+def gpu_total_gib() -> float | None:
+    """The first visible GPU's memory, or None where torch sees no GPU."""
+    import torch
+
+    if not torch.cuda.is_available():
+        return None
+    return torch.cuda.get_device_properties(0).total_memory / GIB
+
+
+def gpu_estimate(cells: Sequence[Cell], cells_per_gpu: int,
+                 gpu_gib: float | None = None) -> GpuMemoryEstimate | None:
+    """What ``cells_per_gpu`` cuda cells need on one GPU; None when no cell trains on CUDA or
+    no dataset's size is known yet. ``gpu_gib``: the GPU's size (default: asked of torch)."""
+    cuda = [c for c in cells if str(c.config.device).startswith("cuda")]
+    found = _largest_dataset(cuda) if cuda else None
+    if found is None:
+        return None
+    rows, row_bytes, _ = found
+    tensors = max(_process_gib(cuda) - PROCESS_BASE_GIB, 0.1)
+    return GpuMemoryEstimate(rows * (row_bytes + 16) / GIB, tensors, cells_per_gpu,
+                             gpu_total_gib() if gpu_gib is None else gpu_gib)
+
+
+def estimate(cells: Sequence[Cell]) -> MemoryEstimate | None:
+    """The estimate for running ``cells`` locally; None when no dataset's size is known yet."""
+    found = _largest_dataset(cells)
+    if found is None:
+        return None
+    rows, row_bytes, largest = found
+    process = _process_gib(cells)
     copies = any(copies_observations(m) for m in {c.method for c in cells})
     per_worker = process + (rows * row_bytes / GIB if copies else 0.0)
-    return MemoryEstimate(rows * (row_bytes + 16) / GIB, per_worker, available_gib(),
-                          "/".join(largest))
+    return MemoryEstimate(rows * (row_bytes + 16) / GIB, per_worker, available_gib(), largest)
