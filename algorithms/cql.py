@@ -141,6 +141,14 @@ class CQLAgent(SingleTaskAgent):
     state_attributes = ("model", "critics", "critic_targets", "temperature", "actor_opt",
                         "critic_opt", "alpha_opt", "cql_alpha_opt")
 
+    # Eager under compile_update: the counter is a Python int, which a compiled graph would
+    # specialise on (a retrace every update); the two answers are what the graphs branch on.
+    @torch.compiler.disable
+    def _due(self) -> tuple[bool, bool]:
+        """(this update moves the actor, this update moves the targets), from the counter."""
+        return (self.updates % self.cfg.actor_update_every == 0,
+                self.updates % self.cfg.target_update_every == 0)
+
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "updates": self.updates}
 
@@ -206,9 +214,11 @@ class CQLAgent(SingleTaskAgent):
         self.critic_opt.step()
         metrics = {"critic_loss": critic_losses.mean().detach(),
                    "cql_penalty": penalties.mean().detach(), "q": q_means.mean()}
-        if self.updates % cfg.actor_update_every == 0:
-            metrics.update(self._update_actor(batch))
-        if self.updates % cfg.target_update_every == 0:
+        moves_actor, moves_targets = self._due()
+        if moves_actor:
+            actor_metrics = self._update_actor(batch)  # a local: see FBAgent.update
+            metrics.update(actor_metrics)
+        if moves_targets:
             for critic, target in zip(self.critics, self.critic_targets, strict=True):
                 polyak_update_(target, critic, cfg.tau)
         self.updates += 1

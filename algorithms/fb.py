@@ -206,10 +206,13 @@ class FBAgent(Agent):
         cfg, m = self.cfg, self.model
         z = self._sample_z(batch)
         metrics = self._update_fb(batch, z)
-        metrics.update(deterministic_actor_step(m.actor, m.forward_net, self.actor_optimizer,
-                                                batch.obs, z, cfg.actor_noise_std,
-                                                cfg.actor_noise_clip, self.generator,
-                                                cfg.grad_clamp))
+        # each step's metrics go to a local first: a call left on the stack across the step's
+        # graph breaks would make compile_update retrace every update (docs/benchmarks.md)
+        actor_metrics = deterministic_actor_step(m.actor, m.forward_net, self.actor_optimizer,
+                                                 batch.obs, z, cfg.actor_noise_std,
+                                                 cfg.actor_noise_clip, self.generator,
+                                                 cfg.grad_clamp)
+        metrics.update(actor_metrics)
         polyak_update_(self.target_forward, self.model.forward_net, self.cfg.tau)
         polyak_update_(self.target_backward, self.model.backward_net, self.cfg.tau)
         return {key: value.detach() for key, value in metrics.items()}

@@ -267,12 +267,14 @@ class SFAgentBase(Agent):
             cumulant = self.cumulant(batch.obs, batch.next_obs)  # N x d
         z = self._sample_z(cumulant)
         metrics = self._update_successor(batch, z, cumulant)
-        metrics.update(self.feature_step(batch))
+        feature_metrics = self.feature_step(batch)  # locals: see FBAgent.update
+        metrics.update(feature_metrics)
         m = self.model
-        metrics.update(deterministic_actor_step(m.actor, m.successor_net, self.actor_optimizer,
-                                                batch.obs, z, self.cfg.actor_noise_std,
-                                                self.cfg.actor_noise_clip, self.generator,
-                                                self.cfg.grad_clamp))
+        actor_metrics = deterministic_actor_step(m.actor, m.successor_net, self.actor_optimizer,
+                                                 batch.obs, z, self.cfg.actor_noise_std,
+                                                 self.cfg.actor_noise_clip, self.generator,
+                                                 self.cfg.grad_clamp)
+        metrics.update(actor_metrics)
         polyak_update_(self.target_successor, self.model.successor_net, self.cfg.tau)
         return {key: value.detach() for key, value in metrics.items()}
 

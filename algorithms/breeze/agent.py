@@ -371,9 +371,7 @@ class BreezeAgent(Agent):
         total.backward()
         clamp_grads_(list(m.forward_net.parameters()) + list(m.backward_net.parameters()),
                      cfg.grad_clamp)
-        self.fb_optimizer.step()
-        if self.fb_scheduler is not None:
-            self.fb_scheduler.step()
+        self._step_fb_optimizer()
 
         m_det = m_mat.detach()
         return {
@@ -420,15 +418,31 @@ class BreezeAgent(Agent):
             if next_v is None:
                 next_v = self._next_value(next_obs, z)
         with record_function("breeze/representation"):
-            metrics.update(self._update_fb(next_obs, next_action, z, f, q, next_v))
+            fb_metrics = self._update_fb(next_obs, next_action, z, f, q, next_v)  # locals:
+            metrics.update(fb_metrics)  # see FBAgent.update
         with record_function("breeze/policy"):
-            metrics.update(self._update_policy(obs, action, z))
+            policy_metrics = self._update_policy(obs, action, z)
+            metrics.update(policy_metrics)
         with record_function("breeze/targets"):
             polyak_update_(self.target_forward, m.forward_net, cfg.target_tau)
             polyak_update_(self.target_backward, m.backward_net, cfg.target_tau)
             polyak_update_(m.policy, self.online_policy, cfg.policy_ema)
-        metrics["lr_fb"] = torch.tensor(self.fb_optimizer.param_groups[0]["lr"])  # CPU scalar
+        metrics["lr_fb"] = self._lr_fb()
         return metrics
+
+    # Eager under compile_update: the schedule changes F/B's learning rate at every update, and
+    # a compiled Adam step (and the lr metric) would be retraced for each new float value.
+    @torch.compiler.disable
+    def _step_fb_optimizer(self) -> None:
+        """F/B's Adam step, then its learning-rate schedule's (when ``lr_schedule``)."""
+        self.fb_optimizer.step()
+        if self.fb_scheduler is not None:
+            self.fb_scheduler.step()
+
+    @torch.compiler.disable
+    def _lr_fb(self) -> torch.Tensor:
+        """F/B's current learning rate as a 0-dim CPU tensor (a metric)."""
+        return torch.tensor(self.fb_optimizer.param_groups[0]["lr"])
 
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """z -> next-action sampling -> V step -> F/B step -> policy step -> targets/EMA.
