@@ -44,6 +44,7 @@ def _train(root: Path, cfg: ThreadsConfig, seed: int, threads: int | None) -> su
             "domain=walker", "dataset=random", "source=local", f"seed={seed}",
             f"steps={cfg.steps}", f"eval_every={cfg.steps}", "eval_episodes=1", "tasks=[stand]",
             f"log_every={max(cfg.steps // 4, 1)}", f"preset={cfg.preset}", "progress=false",
+            "reward_set_size=2000",
             f"data_root={root / 'data'}", f"run_dir={root / 'runs' / f'{seed}-{threads}'}"]
     if threads:
         args.append(f"threads={threads}")

@@ -98,3 +98,17 @@ def test_gpu_check_refuses_in_one_line_without_cuda() -> None:
                           capture_output=True, text=True, timeout=300)
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 2 and len(lines) == 1 and "no CUDA device here" in lines[0]
+
+
+def test_threads_benchmark_records_each_runs_thread_count(capsys: pytest.CaptureFixture) -> None:
+    """CI-sized: the three cases run and each run's recorded torch_threads is the one asked."""
+    import json
+
+    threads = load("threads")
+    assert threads.main(["processes=2", "steps=8", "preset=tiny"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["torch_threads"] for r in out["together_threads_1"]] == [1, 1]
+    assert len(out["together_default_threads"]) == 2 and len(out["alone_default_threads"]) == 1
+    assert all(r["updates_per_s"] > 0 for case in ("alone_default_threads",
+                                                    "together_default_threads",
+                                                    "together_threads_1") for r in out[case])
