@@ -66,25 +66,35 @@ def test_the_matmul_recorder_counts_flops_of_known_shapes() -> None:
 
 def test_gpu_check_cpu_part_runs_every_method(capsys: pytest.CaptureFixture) -> None:
     """The CPU part of the first-GPU script, CI-sized: every method's twin on the CPU matches
-    exactly, and the FB evaluation and BREEZE act timings come out."""
+    exactly, and the FB evaluation and BREEZE act timings come out (compiled twins: the next
+    test, for one method; every method's compiled update: tests/test_compiled_update.py)."""
     import json
 
     check = load("gpu_check")
     assert check.main(["device=cpu", "preset=tiny", "updates=2", "timed=2", "episodes=1",
-                       "batch_size=32", "compile_backend=aot_eager"]) == 0
+                       "batch_size=32", "compiled=false"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert sorted(out["methods"]) == registry.learning_names()
     for name, result in out["methods"].items():
         assert result["max_param_abs_diff"] == 0.0, name
         assert all(v == 0.0 for step in result["metric_abs_diff_per_update"]
                    for v in step.values()), name
-        compiled = result["compiled"]  # the compile_update twin, beside eager on the CPU
-        assert result["updates_per_s"] > 0 and compiled["updates_per_s"] > 0, name
-        # the first update starts from equal weights: float error only (later ones may also
-        # differ by Adam's steps on noise-level gradients: tests/test_compiled_update.py)
-        assert compiled["generator_equal"], name
-        assert max(compiled["metric_abs_diff_per_update"][0].values()) < 1e-4, name
+        assert result["updates_per_s"] > 0 and "compiled" not in result, name
     assert out["fb_evaluation"]["tasks"] == 4 and out["breeze_act"]["envs"] == 40
+
+
+def test_gpu_check_compiled_twin(capsys: pytest.CaptureFixture) -> None:
+    """The compile_update twin beside the eager one on the same device: equal generators, its
+    first update (from equal weights) within float error, its speed."""
+    import json
+
+    check = load("gpu_check")
+    assert check.main(["device=cpu", "preset=tiny", "updates=2", "timed=2", "episodes=1",
+                       "batch_size=32", "algorithms=[td3]", "compile_backend=aot_eager"]) == 0
+    compiled = json.loads(capsys.readouterr().out)["methods"]["td3"]["compiled"]
+    assert compiled["backend"] == "aot_eager" and compiled["updates_per_s"] > 0
+    assert compiled["generator_equal"] and compiled["first_call_s"] > 0
+    assert max(compiled["metric_abs_diff_per_update"][0].values()) < 1e-4
 
 
 def test_gpu_check_refuses_in_one_line_without_cuda() -> None:
