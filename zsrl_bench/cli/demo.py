@@ -2,8 +2,8 @@
 
 The demo grid (``zsrl_bench/launch/grids/demo.yaml``) collects a small random-policy cartpole
 dataset (seconds; cached: a second demo reuses it), trains FB, VCFB, MCFB, SF-LAP, HILP and
-BREEZE with small presets (smaller networks and batch, and hundreds to a few thousand updates
-instead of the paper's 1M) plus the uniform-random floor, two seeds each, through the local
+BREEZE with small presets (smaller networks and batch, and 450 to 1500 updates instead of
+the paper's 1M) plus the uniform-random floor, two seeds each, through the local
 launcher, then builds the report from the run records and prints the method-by-task tables
 (methods as columns, as the paper's Table 1), the aggregate IQM with 95 % CIs, each method's
 IQM margin over the floor and whether their CIs are apart, and the path of the one-page report.
