@@ -306,8 +306,10 @@ def _rollouts(page: Page, regime: str) -> list[str]:
     shown, figures = set(), []
     for row in runs.itertuples():
         cell = (str(row.method), str(row.domain), str(row.dataset))
+        if cell in shown:  # a cell's first seed with videos is shown: no more folders to read
+            continue
         step, gifs = rollout_videos(Path(row.path))
-        if cell in shown or not gifs:
+        if not gifs:
             continue
         shown.add(cell)
         for gif in gifs:

@@ -42,7 +42,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _script import run_script  # noqa: E402 (benchmarks/ is the script's folder)
-from train_speed import synthetic_batches, synthetic_dataset  # noqa: E402
+from train_speed import (  # noqa: E402
+    _sync,
+    param_diff,
+    synthetic_batches,
+    synthetic_dataset,
+    time_updates,
+)
 
 from zsrl_bench.agents import registry  # noqa: E402
 from zsrl_bench.core.config import parse  # noqa: E402
@@ -68,11 +74,6 @@ class GpuCheckConfig:
     seed: int = 0
 
 
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def _agent(name: str, cfg: GpuCheckConfig, device: torch.device) -> Any:
     spec = get_domain(DOMAIN).spec
     agent_options = {"batch_size": cfg.batch_size} if cfg.batch_size else {}
@@ -91,20 +92,9 @@ def _on(batch: Any, device: torch.device) -> Any:
 
 
 def _timed(update: Any, batches: list[Any], steps: int, device: torch.device) -> float:
-    """updates/s of ``update`` over ``steps`` updates (after 2 warm-up updates)."""
-    for batch in batches[:2]:  # warm-up: allocator, lazy init, kernel selection, CUDA graphs
-        update(batch)
-    _sync(device)
-    began = time.perf_counter()
-    for step in range(steps):
-        update(batches[step % len(batches)])
-    _sync(device)
-    return round(steps / (time.perf_counter() - began), 3)
-
-
-def _param_diff(a: Any, b: Any) -> float:
-    return max(float((p.detach().cpu() - q.detach().cpu()).abs().max()) for p, q in
-               zip(a.model.parameters(), b.model.parameters(), strict=True))
+    """updates/s of ``update`` over ``steps`` updates (after 2 warm-up updates: allocator, lazy
+    init, kernel selection, CUDA graphs)."""
+    return round(time_updates(update, batches, 2, steps, device)[0], 3)
 
 
 def check_compiled(name: str, cfg: GpuCheckConfig, device: torch.device,
@@ -127,7 +117,7 @@ def check_compiled(name: str, cfg: GpuCheckConfig, device: torch.device,
         metric_diffs.append({k: abs(compiled[k] - float(reference[k])) for k in reference})
     return {"backend": cfg.compile_backend, "first_call_s": first_call_s,
             "metric_abs_diff_per_update": metric_diffs,
-            "max_param_abs_diff": _param_diff(eager, twin),
+            "max_param_abs_diff": param_diff(eager, twin),
             "generator_equal": torch.equal(eager.generator.get_state(),
                                            twin.generator.get_state()),
             "updates_per_s": _timed(update, device_batches, cfg.timed, device)}
@@ -146,10 +136,10 @@ def check_method(name: str, cfg: GpuCheckConfig, device: torch.device) -> dict[s
         batch = batches[step % len(batches)]
         on_device, on_cpu = twin.update(_on(batch, device)), here.update(batch)
         metric_diffs.append({k: abs(float(on_device[k]) - float(on_cpu[k])) for k in on_cpu})
-    param_diff = _param_diff(twin, here)
+    max_param_diff = param_diff(twin, here)
     device_batches = [_on(b, device) for b in batches]
     out = {"batch_size": here.cfg.batch_size, "metric_abs_diff_per_update": metric_diffs,
-           "max_param_abs_diff": param_diff,
+           "max_param_abs_diff": max_param_diff,
            "updates_per_s": _timed(twin.update, device_batches, cfg.timed, device)}
     if cfg.compiled:
         out["compiled"] = check_compiled(name, cfg, device, device_batches)

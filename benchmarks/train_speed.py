@@ -196,17 +196,24 @@ def gemm_floor(update: Any, batch: Batch, device: torch.device) -> dict[str, Any
             "updates_per_s": round(1 / seconds, 2) if seconds else None}
 
 
-def _timed(update: Any, batches: list[Batch], cfg: SpeedConfig, device: torch.device
-           ) -> tuple[float, dict[str, torch.Tensor]]:
-    """(updates/s over ``cfg.steps`` updates after ``cfg.warmup``, the last metrics)."""
-    for step in range(cfg.warmup):
-        update(batches[step % N_BATCHES])
+def time_updates(update: Any, batches: list[Batch], warmup: int, steps: int,
+                 device: torch.device) -> tuple[float, dict[str, torch.Tensor]]:
+    """(updates/s over ``steps`` updates after ``warmup`` untimed ones, the last metrics); each
+    loop cycles through ``batches`` from its first."""
+    for step in range(warmup):
+        update(batches[step % len(batches)])
     _sync(device)
     began = time.perf_counter()
-    for step in range(cfg.steps):
-        metrics = update(batches[step % N_BATCHES])
+    for step in range(steps):
+        metrics = update(batches[step % len(batches)])
     _sync(device)
-    return cfg.steps / (time.perf_counter() - began), metrics
+    return steps / (time.perf_counter() - began), metrics
+
+
+def param_diff(a: Any, b: Any) -> float:
+    """The largest absolute difference between two agents' model parameters (on any device)."""
+    return max(float((p.detach().cpu() - q.detach().cpu()).abs().max()) for p, q in
+               zip(a.model.parameters(), b.model.parameters(), strict=True))
 
 
 def _build(cfg: SpeedConfig, device: torch.device) -> tuple[Any, Any, SimpleNamespace]:
@@ -230,7 +237,7 @@ def compiled_speed(cfg: SpeedConfig, device: torch.device, batches: list[Batch],
 
     agent, _, _ = _build(cfg, device)
     update = compiled_update(agent.update, device, cfg.compile_backend)
-    turned = batches[1:] + batches[:1]  # what _timed got after the floor's update (batch 0)
+    turned = batches[1:] + batches[:1]  # what eager's timing got after the floor's update (batch 0)
     order = ([batches[0]] if floor is not None else []) + \
         [turned[i % N_BATCHES] for i in range(cfg.warmup)] + \
         [turned[i % N_BATCHES] for i in range(cfg.steps)]
@@ -239,18 +246,10 @@ def compiled_speed(cfg: SpeedConfig, device: torch.device, batches: list[Batch],
     first_call = time.perf_counter() - began
     for batch in order[1:-cfg.steps]:
         update(batch)
-    _sync(device)
-    began = time.perf_counter()
-    for batch in order[-cfg.steps:]:
-        update(batch)
-    _sync(device)
-    per_s = cfg.steps / (time.perf_counter() - began)
+    per_s, _ = time_updates(update, order[-cfg.steps:], 0, cfg.steps, device)
     out: dict[str, Any] = {
         "backend": cfg.compile_backend, "first_call_s": round(first_call, 2),
-        "updates_per_s": round(per_s, 3),
-        "max_param_abs_diff_vs_eager": max(
-            float((p.detach() - q.detach()).abs().max())
-            for p, q in zip(agent.model.parameters(), eager.model.parameters(), strict=True))}
+        "updates_per_s": round(per_s, 3), "max_param_abs_diff_vs_eager": param_diff(agent, eager)}
     if floor is not None and floor["updates_per_s"]:
         out["fraction_of_gemm_floor"] = round(per_s / floor["updates_per_s"], 4)
     return out
@@ -268,7 +267,8 @@ def bench(cfg: SpeedConfig) -> dict[str, Any]:
     batches = synthetic_batches(data, spec.action_dim, cfg.batch_size, device)
     # the floor's recorded update comes first, so a compiled twin can take the same updates
     floor = gemm_floor(agent.update, batches[0], device) if cfg.gemm_floor else None
-    per_s, metrics = _timed(agent.update, batches[1:] + batches[:1], cfg, device)
+    per_s, metrics = time_updates(agent.update, batches[1:] + batches[:1], cfg.warmup,
+                                  cfg.steps, device)
     elapsed = cfg.steps / per_s
     finite = all(bool(torch.isfinite(v)) for v in metrics.values())
     memory, memory_kind = peak_memory_mib(device)

@@ -8,8 +8,6 @@ layers the grid file's Slurm settings under ``slurm``.
 
 from __future__ import annotations
 
-import ctypes.util
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
@@ -38,6 +36,7 @@ from zsrl_bench.cli.grid_commands import (
 )
 from zsrl_bench.core.config import option, to_dict
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.offscreen_gl import offscreen_gl_default
 from zsrl_bench.launch.grid import SlurmSpec
 from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_config, regime
 
@@ -114,17 +113,6 @@ def run_train(cmd: TrainCommand) -> None:
     from zsrl_bench.training.trainer import run_train as train  # torch: only when training
 
     train(cfg)
-
-
-def offscreen_gl_default() -> None:
-    """For rendering without a display: MUJOCO_GL=egl (or osmesa) when that library exists and
-    nothing is set, before MuJoCo is imported (dm_control reads it once, at import)."""
-    if os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY"):
-        return
-    for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
-        if ctypes.util.find_library(library):
-            os.environ["MUJOCO_GL"] = backend
-            return
 
 
 def run_eval(cfg: EvalConfig) -> None:

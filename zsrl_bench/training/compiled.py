@@ -23,9 +23,9 @@ from collections.abc import Callable
 import torch
 
 from zsrl_bench.data.batch import Batch
+from zsrl_bench.training.config import COMPILE_BACKENDS
 
 Update = Callable[[Batch], dict[str, torch.Tensor]]
-BACKENDS = ("inductor", "aot_eager")
 
 
 def compile_mode(device: torch.device, backend: str) -> str | None:
@@ -40,8 +40,8 @@ def compiled_update(update: Update, device: torch.device | str,
     backend: ``inductor`` (generated kernels) or ``aot_eager`` (the captured forward and
     backward graphs run with eager kernels: checks the capture without code generation).
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"compile_backend={backend}: use {' or '.join(BACKENDS)}")
+    if backend not in COMPILE_BACKENDS:
+        raise ValueError(f"compile_backend={backend}: use {' or '.join(COMPILE_BACKENDS)}")
     device = torch.device(device)
     mode = compile_mode(device, backend)
     graph = torch.compile(update, backend=backend, mode=mode, dynamic=False)

@@ -16,6 +16,11 @@ from zsrl_bench.core.paths import data_root_option, results_root, results_root_o
 from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.records.runs import regime_name
 from zsrl_bench.training.replication import check_switches
+from zsrl_bench.training.tracking import LOGGERS
+
+# compile_update's backends (training/compiled.py): generated kernels, or the captured graphs
+# on eager kernels
+COMPILE_BACKENDS = ("inductor", "aot_eager")
 
 
 @dataclass
@@ -167,10 +172,11 @@ def check_train_config(cfg: TrainConfig) -> None:
         raise ConfigError(str(err)) from None
     if cfg.matmul_precision not in ("highest", "high", "medium"):
         raise ConfigError(f"matmul_precision={cfg.matmul_precision}: use highest, high or medium")
-    if cfg.compile_backend not in ("inductor", "aot_eager"):
-        raise ConfigError(f"compile_backend={cfg.compile_backend}: use inductor or aot_eager")
-    if cfg.logger not in ("none", "tensorboard", "wandb"):
-        raise ConfigError(f"logger={cfg.logger}: use none, tensorboard or wandb")
+    if cfg.compile_backend not in COMPILE_BACKENDS:
+        raise ConfigError(f"compile_backend={cfg.compile_backend}: use "
+                          f"{' or '.join(COMPILE_BACKENDS)}")
+    if cfg.logger not in LOGGERS:
+        raise ConfigError(f"logger={cfg.logger}: use {', '.join(LOGGERS[:-1])} or {LOGGERS[-1]}")
     if cfg.wandb_mode not in ("offline", "online", "disabled"):
         raise ConfigError(f"wandb_mode={cfg.wandb_mode}: use offline, online or disabled")
     if cfg.z_from_goal and cfg.domain not in GOAL_STATE_DOMAINS:

@@ -23,6 +23,7 @@ from PIL import Image
 from zsrl_bench.agents.protocol import Agent
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.offscreen_gl import GL_LIBRARIES
 from zsrl_bench.envs import get_domain, make_env
 from zsrl_bench.training.evaluate import episode_seed
 
@@ -36,7 +37,6 @@ class NoOffscreenGL(UserError):
     """No offscreen OpenGL context could be made; the message says what to install."""
 
 
-GL_LIBRARIES = {"egl": "EGL", "osmesa": "OSMesa"}  # MUJOCO_GL backend -> the library it loads
 INSTALL = ("install EGL (Debian: libegl1) or OSMesa (libosmesa6) and run with MUJOCO_GL=egl or "
            "MUJOCO_GL=osmesa; the evaluation above is written")
 
