@@ -51,7 +51,9 @@ class CQLConfig(MethodConfig):
     lr_actor: float = 1e-4
     lr_critic: float = 1e-4  # also the Lagrange multiplier's (as the reference)
     lr_alpha: float = 1e-4  # the temperature's
-    gamma: float = 0.99  # its `discount`
+    # its `discount` as its launcher passes it: main_exorl.py's argparse default 0.98 replaces
+    # the yaml's 0.99 (docs/methods/cql.md, "The launcher's effective values")
+    gamma: float = 0.98
     tau: float = 0.005  # its `critic_tau`
     target_update_every: int = 2  # its `critic_target_update_frequency`
     actor_update_every: int = 1  # its `actor_update_frequency`
@@ -61,7 +63,9 @@ class CQLConfig(MethodConfig):
     learnable_temperature: bool = True
     cql_samples: int = 3  # its `cql_n_samples`: actions of each kind per state
     cql_alpha: float = 0.01  # weight of the conservative penalty (without the Lagrange rule)
-    cql_lagrange: bool = False  # its `lagrange`: tune cql_alpha towards cql_target_penalty
+    # its `lagrange`: tune cql_alpha towards cql_target_penalty; on as its launcher passes it
+    # (argparse --lagrange "True" replaces the yaml's False)
+    cql_lagrange: bool = True
     cql_target_penalty: float = 50.0  # its `target_conservative_penalty`
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {

@@ -23,6 +23,7 @@ from torch import nn
 
 from zsrl_bench.agents import losses
 from zsrl_bench.agents.actor import deterministic_actor_step, policy_q
+from zsrl_bench.agents.launcher_defaults import maze_launcher_defaults
 from zsrl_bench.agents.protocol import Agent, MethodConfig, successor_diagnostics
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
@@ -69,6 +70,12 @@ class FBConfig(MethodConfig):
 
     # small nets for demos and laptop runs ("demo"), smallest for smoke tests ("tiny")
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = fb_shaped_presets("f", "b_hidden_dim")
+
+    @classmethod
+    def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
+        """Per-run defaults: the maze's gamma 0.99 and z_dim 100, as zero-shot-rl's launcher
+        (``main_exorl.py``'s point_mass_maze branch) passes them; nothing elsewhere."""
+        return maze_launcher_defaults(domain)
 
 
 class FBModel(nn.Module):

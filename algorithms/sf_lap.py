@@ -13,11 +13,13 @@ lstsq(phi(s'), r), sqrt(d)-normalised. Formulas and deviations: ``docs/methods/s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
 from zsrl_bench.agents import losses
+from zsrl_bench.agents.launcher_defaults import maze_launcher_defaults
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import StateEmbedding
@@ -45,6 +47,12 @@ class SFLAPConfig(SFConfig):
     # temporal term as the element mean (/ d, as both reference codebases) instead of the mean
     # squared norm of the written objective
     lap_loss_per_dim: bool = True
+
+    @classmethod
+    def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
+        """Per-run defaults: the maze's gamma 0.99 and z_dim 100, as zero-shot-rl's launcher
+        (``main_exorl.py``'s point_mass_maze branch for SF) passes them; nothing elsewhere."""
+        return maze_launcher_defaults(domain)
 
 
 

@@ -39,7 +39,9 @@ class TD3Config(MethodConfig):
     hidden_layers: int = 2  # hidden layers of each network (critic_/actor_hidden_layers)
     lr_actor: float = 1e-4
     lr_critic: float = 1e-4
-    gamma: float = 0.99  # its `discount`
+    # its `discount` as zero-shot-rl's launcher passes it (argparse 0.98 over the yaml's 0.99);
+    # ExORL's own TD3 runs 0.99: agent.gamma=0.99 (docs/methods/td3.md)
+    gamma: float = 0.98
     tau: float = 0.01  # its `critic_tau`: the target critic moves after every update
     std_dev: float = 0.2  # its `std_dev_schedule` (a constant)
     std_dev_clip: float = 0.3

@@ -29,6 +29,7 @@ from zsrl_bench.nets.layers import orthogonal_init_
 @dataclass
 class TD3BCConfig(TD3Config):
     alpha: float = 2.5  # weight of the Q term against behaviour cloning (lambda's numerator)
+    gamma: float = 0.99  # ExORL's `discount` (TD3's default is zero-shot-rl's 0.98)
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = TD3Config.PRESETS
 

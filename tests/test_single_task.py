@@ -84,7 +84,7 @@ def test_a_constant_reward_gives_its_discounted_value(name: str) -> None:
     with its entropy bonus and conservative penalty off, which move the fixed point)."""
     spec = registry.get(name)
     plain_td = {"cql": {"init_temperature": 1e-8, "learnable_temperature": False,
-                        "cql_alpha": 0.0}}.get(name, {})
+                        "cql_alpha": 0.0, "cql_lagrange": False}}.get(name, {})
     cfg = dataclasses.replace(spec.config_cls(), **spec.config_cls.PRESETS["tiny"], gamma=0.5,
                               lr_critic=3e-3, tau=0.1, **plain_td)
     agent = spec.agent_cls(cfg, OBS_DIM, 2, "cpu", 0, tasks=["a", "b"])
@@ -133,7 +133,7 @@ def test_cql_penalises_actions_outside_the_data() -> None:
 
     def gap(cql_alpha: float) -> float:
         cfg = dataclasses.replace(CQLConfig(), **CQLConfig.PRESETS["tiny"], cql_alpha=cql_alpha,
-                                  lr_critic=1e-3)
+                                  lr_critic=1e-3, cql_lagrange=False)  # fixed alpha
         agent = CQLAgent(cfg, OBS_DIM, 2, "cpu", 0)
         for _ in range(150):
             agent.update(batch)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from algorithms.breeze.hparams import breeze_hparams
+from zsrl_bench.agents.launcher_defaults import maze_launcher_defaults
 from zsrl_bench.agents.protocol import MethodConfig
 
 STD_EPS = 1e-5  # (x - mu) / (sigma + STD_EPS)
@@ -158,5 +159,6 @@ class BreezeConfig(MethodConfig):
 
     @classmethod
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
-        """Per-run defaults: the paper's per-domain row for (domain, dataset, regime)."""
-        return breeze_hparams(domain, dataset, regime)
+        """Per-run defaults: the paper's per-domain row for (domain, dataset, regime); on the maze
+        gamma 0.99 and z_dim 100, as BREEZE's launcher (``main_offline.py``) passes them."""
+        return {**breeze_hparams(domain, dataset, regime), **maze_launcher_defaults(domain)}
