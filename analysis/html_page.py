@@ -22,7 +22,7 @@ from typing import Any
 import pandas as pd
 
 from analysis import tables
-from analysis.scores import PROTOCOL_TITLES, PROTOCOLS
+from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, REFERENCE_STEPS
 from analysis.store import POOL_IGNORED, flatten_config
 from zsrl_bench.core.atomic import write_text
 from zsrl_bench.records.runs import RunRecord, now, package_versions, source_state
@@ -91,6 +91,7 @@ class Page:
     seed: int
     comparison: pd.DataFrame | None = None  # tables.paper_comparison (None: no section)
     reference: str | None = None  # the method the per-task ratios are to (None: no ratios)
+    reference_step: str = "task_run_best"  # scores.REFERENCE_STEPS: its per-task score's rule
     # {regime: {protocol: aggregate_iqm of the ratios to the reference}}
     reference_aggregates: Mapping[str, Mapping[str, pd.DataFrame]] = field(default_factory=dict)
 
@@ -277,7 +278,10 @@ def _regime(page: Page, regime: str) -> str:
                       skip=f"_vs_{page.reference}" if page.reference else None)
     if regime in page.reference_aggregates:
         shown = _esc(tables.display_method(str(page.reference)))
+        rule = REFERENCE_STEPS[page.reference_step]
         parts += [f"<h3>Normalised by {shown} (per task)</h3>",
+                  f"<p>{shown}'s score per task (<code>reference_step="
+                  f"{_esc(page.reference_step)}</code>): {_esc(rule)}.</p>",
                   _aggregate_table(page, regime, reference=True)]
         parts += [_figure(page, f"{kind}_{regime}_vs_{page.reference}", "reference")
                   for kind in ("aggregate_iqm", "profiles")

@@ -64,7 +64,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
                  reps: int = 50_000, progress: bool = True, *, curve_reps: int | None = None,
                  seed: int = 0, include_failed: bool = False,
                  max_returns: dict[str, float] | None = None,
-                 reference: str | None = None) -> dict[str, Any]:
+                 reference: str | None = None,
+                 reference_step: str = "task_run_best") -> dict[str, Any]:
     """Write the report of the runs under ``<results_root>/runs/`` (see module doc).
 
     cells: the (method, domain, dataset, regime, seed) the grid defines; None = every run found.
@@ -73,10 +74,15 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     every bootstrap. max_returns: {domain: max return} for normalising (default: episode
     length, i.e. 1000 walker/quadruped, 250 jaco). reference: a method whose per-task scores
     the others are also normalised by (zero-shot-rl's Figure 2, w.r.t. single-task CQL):
-    aggregates and profiles ``*_<regime>_vs_<reference>``; None: none.
+    aggregates and profiles ``*_<regime>_vs_<reference>``; None: none. reference_step: how
+    the reference's per-task score is chosen (``scores.REFERENCE_STEPS``: "task_run_best", each
+    run's own best evaluation of the task, as zero-shot-rl; "cell_step", the protocol's step).
     Returns {"out_dir", "report" (report.md), "html" (report.html), "files", "runs", "cells",
     "curves", "aggregates", "profiles", "poi", "matrices", "figures", "missing", "timings"}.
     """
+    if reference_step not in scores.REFERENCE_STEPS:
+        raise UserError(f"reference_step={reference_step}: not a rule; use one of "
+                        f"{', '.join(scores.REFERENCE_STEPS)}")
     log = _Progress(progress)
     root = Path(results_root)
     out = Path(out_dir) if out_dir is not None else root / "reports" / grid_name
@@ -150,7 +156,10 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
                                                                      seed=seed)
             poi[regime][protocol] = scores.probability_of_improvement(m.scores, curve_reps, seed)
             if reference is not None and reference in m.scores:
-                ratio = scores.reference_normalised(m, reference)
+                base = (scores.reference_task_bests(task_scores, m, reference, regime,
+                                                    max_returns)
+                        if reference_step == "task_run_best" else None)
+                ratio = scores.reference_normalised(m, reference, base)
                 normalised["matrices"][protocol] = ratio
                 normalised["aggregates"][protocol] = scores.aggregate_iqm(ratio.scores, reps,
                                                                           seed)
@@ -216,7 +225,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     write_text(report, _report_md(out, grid_name, root, runs, used, missing, cell_table,
                                   aggregates, matrices, drawn, regimes, methods, reps,
                                   curve_reps, seed, include_failed, comparison,
-                                  len(store.set_aside), reference, by_reference))
+                                  len(store.set_aside), reference, by_reference,
+                                  reference_step))
     files.append(report)
     tick = time.perf_counter()
     page = html_page.write_html(html_page.Page(
@@ -228,7 +238,7 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         max_returns={d: (max_returns or {}).get(d) or scores.max_return(d)
                      for d in tables.ordered(used["domain"].astype(str), "domain")},
         reps=reps, curve_reps=curve_reps, seed=seed,
-        comparison=comparison, reference=reference,
+        comparison=comparison, reference=reference, reference_step=reference_step,
         reference_aggregates={r: v["aggregates"] for r, v in by_reference.items()}))
     files.append(page)
     timings["html"] = time.perf_counter() - tick
@@ -358,7 +368,8 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
                regimes: list[str], methods: list[str], reps: int, curve_reps: int, seed: int,
                include_failed: bool, comparison: pd.DataFrame, set_aside: int,
                reference: str | None = None,
-               by_reference: dict[str, dict[str, dict[str, Any]]] | None = None) -> str:
+               by_reference: dict[str, dict[str, dict[str, Any]]] | None = None,
+               reference_step: str = "task_run_best") -> str:
     lines = [f"# Report: {grid}", "",
              f"Generated {now()} from `{root / 'runs'}` by `analysis.build_report`. Methods: "
              f"{', '.join(tables.display_method(m) for m in methods)}.", "",
@@ -400,9 +411,11 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
             shown = tables.display_method(reference)
             normalised = by_reference[regime]
             lines += [f"### Normalised by {shown} (zero-shot-rl's Figure 2)", "",
-                      f"Each method's per-task IQM divided by {shown}'s mean over its seeds on "
-                      f"the same (domain, dataset, task), then aggregated as above (1 = "
-                      f"{shown}'s score).", ""]
+                      f"Each method's per-task IQM divided by {shown}'s score on the same "
+                      f"(domain, dataset, task), then aggregated as above (1 = {shown}'s "
+                      f"score).", "",
+                      f"{shown}'s score per task (`reference_step={reference_step}`): "
+                      f"{scores.REFERENCE_STEPS[reference_step]}.", ""]
             lines += _aggregate_md(normalised["aggregates"], normalised["matrices"]) + [""]
             unscored = {p: m.unscored for p, m in normalised["matrices"].items() if m.unscored}
             if unscored:

@@ -245,14 +245,51 @@ def score_matrices(tasks: pd.DataFrame, regime: str, protocol: str,
     return out
 
 
-def reference_normalised(matrices: Matrices, reference: str) -> Matrices:
-    """Every other method's scores divided, task by task, by the reference method's mean over
-    its runs: performance with respect to a single-task agent, as zero-shot-rl's Figure 2 (w.r.t.
-    CQL). [runs, tasks] -> [runs, tasks kept]; a task the reference scores 0 on is left out (no
-    ratio to nothing; ``unscored`` counts them). Empty when the reference has no scores."""
+#: how the reference's per-task score (the denominator of ``*_vs_<reference>``) is chosen
+REFERENCE_STEPS = {
+    "task_run_best": "each reference run's own best evaluation of that task (its highest "
+                     "per-task IQM over the run's steps), averaged over the runs: zero-shot-rl's "
+                     "rule, where each CQL run trains one task and keeps its best evaluation "
+                     "(agents/workspaces.py, OfflineRLWorkspace.train)",
+    "cell_step": "the reference's seed mean at the protocol's step of its cell (best: the step "
+                 "with the highest seed-averaged domain score; last: the last step), as every "
+                 "other method is scored",
+}
+
+
+def reference_task_bests(tasks: pd.DataFrame, matrices: Matrices, reference: str,
+                         regime: str, max_returns: dict[str, float] | None = None) -> np.ndarray:
+    """The "task_run_best" denominator, [tasks] aligned with ``matrices.tasks``: per reference
+    run and task, the max over the run's evaluation steps of that task's IQM / max return; then
+    the mean over the runs ``matrices`` kept (per cell the smallest ``matrices.runs[reference]``
+    seeds, as :func:`score_matrices` keeps them)."""
+    mine = tasks[(tasks["regime"].astype(str) == regime)
+                 & (tasks["method"].astype(str) == reference)]
+    mine = mine.assign(domain=mine["domain"].astype(str), dataset=mine["dataset"].astype(str),
+                       task=mine["task"].astype(str))
+    label = ["domain", "dataset", "task"]
+    best = mine.groupby([*label, "seed"], observed=True)["iqm"].max().reset_index()
+    best["rank"] = best.groupby(label)["seed"].rank(method="first") - 1
+    best = best[best["rank"] < matrices.runs.get(reference, len(best))]
+    tops = {d: (max_returns or {}).get(d) or max_return(d) for d in best["domain"].unique()}
+    best["score"] = best["iqm"] / best["domain"].map(tops)
+    means = best.groupby(label)["score"].mean()
+    return np.array([means.get(t, np.nan) for t in matrices.tasks], dtype=np.float64)
+
+
+def reference_normalised(matrices: Matrices, reference: str,
+                         base: np.ndarray | None = None) -> Matrices:
+    """Every other method's scores divided, task by task, by the reference method's score:
+    performance with respect to a single-task agent, as zero-shot-rl's Figure 2 (w.r.t. CQL).
+
+    base: [tasks] the reference's per-task scores (e.g. :func:`reference_task_bests`); None:
+    its mean over its runs in ``matrices`` (the "cell_step" rule). [runs, tasks] -> [runs, tasks
+    kept]; a task the reference scores 0 on is left out (no ratio to nothing; ``unscored``
+    counts them). Empty when the reference has no scores."""
     if reference not in matrices.scores:
         return Matrices({}, [], reference=reference)
-    base = matrices.scores[reference].mean(axis=0)  # [tasks]
+    if base is None:
+        base = matrices.scores[reference].mean(axis=0)  # [tasks]
     keep = base > 1e-12
     out = Matrices({}, [t for t, k in zip(matrices.tasks, keep, strict=True) if k],
                    reference=reference, unscored=int((~keep).sum()))

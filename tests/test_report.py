@@ -192,3 +192,33 @@ def test_scores_normalised_by_a_reference_method(tmp_path: Path) -> None:
         [("walker", "rnd", "stand"), ("walker", "rnd", "walk")]), "cql")
     assert zero.unscored == 1 and zero.tasks == [("walker", "rnd", "stand")]
     np.testing.assert_allclose(zero.scores["fb"], [[0.4]])
+
+
+def test_reference_step_rules_give_different_normalisers(tmp_path: Path) -> None:
+    """zero-shot-rl keeps each CQL run's own best evaluation of its one task; the cell-step rule
+    takes CQL's seed mean at the step its domain mean chooses. Here CQL's stand peaks at step 10
+    and walk at step 20, and its domain mean picks step 10 (mean 350 > 300), so walk's normaliser
+    is 400 by the first rule and 100 by the second."""
+    tasks = ["stand", "walk"]
+    cql = {10: {"stand": 600.0, "walk": 100.0}, 20: {"stand": 200.0, "walk": 400.0}}
+    for seed in (0, 1):
+        write_run(tmp_path, "cql", "walker", "rnd", seed, [10, 20], tasks=tasks,
+                  returns=lambda i, step, task, s=seed: [cql[step][task] + 10 * s] * 4)
+        write_run(tmp_path, "fb", "walker", "rnd", seed, [10, 20], tasks=tasks,
+                  returns=lambda i, step, task: [300.0] * 4)
+    fb = {}
+    for rule in ("task_run_best", "cell_step"):
+        out = build_report(tmp_path, "ref", out_dir=tmp_path / rule, reps=100, progress=False,
+                           reference="cql", reference_step=rule)
+        ratio = out["by_reference"]["full"]["matrices"]["best"]
+        assert [t for _, _, t in ratio.tasks] == tasks
+        fb[rule] = ratio.scores["fb"]
+        text = out["report"].read_text()
+        assert f"`reference_step={rule}`" in text
+        assert f"reference_step={rule}" in out["html"].read_text()
+    # seeds add 0 and 10: the normaliser is the mean of the two runs' scores
+    np.testing.assert_allclose(fb["task_run_best"], np.full((2, 2), 300.0) / [605.0, 405.0])
+    np.testing.assert_allclose(fb["cell_step"], np.full((2, 2), 300.0) / [605.0, 105.0])
+    with pytest.raises(UserError, match="reference_step=median"):
+        build_report(tmp_path, "ref", reps=10, progress=False, reference="cql",
+                     reference_step="median")

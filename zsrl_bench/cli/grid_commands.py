@@ -129,6 +129,9 @@ class ReportConfig:
     reference: str = option("auto", "a method whose per-task scores the others are also "
                                     "normalised by (zero-shot-rl's Figure 2); auto: cql when "
                                     "the grid has it; none: no such section")
+    reference_step: str = option("task_run_best", "the reference's per-task score: "
+                                 "task_run_best (each run's own best evaluation of the task, "
+                                 "zero-shot-rl's rule) or cell_step (the protocol's step)")
 
 
 def run_report(cfg: ReportConfig) -> None:
@@ -153,6 +156,6 @@ def run_report(cfg: ReportConfig) -> None:
         raise UserError(f"reference={cfg.reference}: not a method of grid {spec.name} "
                         f"({', '.join(sorted(labels))}); or use auto or none")
     out = build_report(results_root(cfg.results_root), spec.name, cells=wanted, reps=cfg.reps,
-                       reference=reference)
+                       reference=reference, reference_step=cfg.reference_step)
     print(f"report of grid {spec.name}: {out.get('out_dir', '')}")
     print(f"one-page report: {out.get('html', '')}")
