@@ -83,6 +83,9 @@ class HILPConfig(SFConfig):
     # HILP code (it re-applies weight_init to every Linear after copying)
     phi_target_copy_init: bool = False
 
+    # seohongpark/HILP url_benchmark/train_offline.py: eval() calls _init_eval_meta, which
+    # samples num_inference_steps transitions from the replay buffer, at every evaluation
+    REDRAW_REWARD_SET: ClassVar[bool] = True
     DOMAIN_DEFAULTS: ClassVar[dict[str, dict[str, Any]]] = {
         "walker": {"hilp_gamma": 0.96, "q_loss": False},
         "quadruped": {"hilp_gamma": 0.98, "q_loss": True},

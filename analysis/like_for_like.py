@@ -8,7 +8,10 @@ paper's code did that a run can differ in (docs/replication.md has the sources).
 What the paper's numbers came from:
 - SF-LAP, FB, VCFB, MCFB (zero-shot-rl) and BREEZE (its official code): jaco's reach_top_right
   rewarded with reach_bottom_right's target (``rewards/jaco/reach_top_right.py``), quadruped
-  evaluated with unscaled actions (``custom_dmc_tasks.make``, no ``action_scale.Wrapper``).
+  evaluated with unscaled actions (``custom_dmc_tasks.make``, no ``action_scale.Wrapper``), and
+  the reward-inference samples of walker, quadruped and jaco re-simulated from stale physics
+  (``rewards/__init__.py`` ``process_timesteps``: ``set_state`` without ``mj_forward``, in the
+  draw's order, with the fresh environment's hidden resets).
 - HILP (seohongpark/HILP): batch 512 (the paper's appendix; the code's default is 1024) and the
   code's ``replay_buffer_episodes``: the first 5,000 episodes of a dataset (jaco 20,000).
 """
@@ -22,6 +25,7 @@ import pandas as pd
 
 from analysis.scores import WHOLE
 from analysis.store import POOL_KEY, base_method
+from zsrl_bench.core.errors import UserError
 from zsrl_bench.records.runs import reward_set_rule, with_legacy_values
 
 ZERO_SHOT_RL_CODE = ("sf_lap", "fb", "vcfb", "mcfb", "breeze")  # the references' quirks apply
@@ -29,8 +33,10 @@ HILP_BATCH = 512  # the paper's appendix: every baseline at batch 512
 HILP_EPISODES = {"jaco": 20_000}  # seohongpark/HILP's README commands; 5,000 elsewhere
 HILP_DEFAULT_EPISODES = 5_000
 TOP_RIGHT = "reach_top_right"
-SETTING_COLUMNS = ["replicate_jaco_top_right", "replicate_unscaled_actions", "batch_size",
-                   "max_episodes", "reward_set"]
+# domains whose paper cells inferred z from process_timesteps' samples (the maze: goal states)
+STALE_SAMPLE_DOMAINS = ("walker", "quadruped", "jaco")
+SETTING_COLUMNS = ["replicate_jaco_top_right", "replicate_unscaled_actions",
+                   "replicate_stale_reward_set", "batch_size", "max_episodes", "reward_set"]
 
 
 def cell_settings(runs: pd.DataFrame, configs: Mapping[str, Mapping[str, Any]]) -> pd.DataFrame:
@@ -49,10 +55,22 @@ def cell_settings(runs: pd.DataFrame, configs: Mapping[str, Mapping[str, Any]]) 
         rows[key] = {**dict(zip(POOL_KEY, key, strict=True)),
                      "replicate_jaco_top_right": bool(train.get("replicate_jaco_top_right")),
                      "replicate_unscaled_actions": bool(train.get("replicate_unscaled_actions")),
+                     "replicate_stale_reward_set": bool(train.get("replicate_stale_reward_set")),
                      "batch_size": algorithm.get("batch_size"),
                      "max_episodes": train.get("max_episodes"),
-                     "reward_set": reward_set_rule(train)}
+                     "reward_set": reward_set_rule(train, _redraws(str(row.method)))}
     return pd.DataFrame(list(rows.values()), columns=[*POOL_KEY, *SETTING_COLUMNS])
+
+
+def _redraws(method: str) -> bool:
+    """The method's reference rule for its reward-inference draws (``REDRAW_REWARD_SET``);
+    False for a method this checkout does not register."""
+    from zsrl_bench.agents import registry  # noqa: PLC0415 (method code only when asked)
+
+    try:
+        return bool(registry.get(base_method(method)).config_cls.REDRAW_REWARD_SET)
+    except UserError:
+        return False
 
 
 def gaps(method: str, domain: str, task: str, setting: Mapping[str, Any]) -> list[str]:
@@ -68,6 +86,11 @@ def gaps(method: str, domain: str, task: str, setting: Mapping[str, Any]) -> lis
     if domain == "quadruped" and bool(setting["replicate_unscaled_actions"]) != reference_code:
         out.append("unscaled actions: the paper's code evaluated quadruped unscaled"
                    if reference_code else "unscaled actions: replicate_unscaled_actions is on")
+    stale = bool(setting.get("replicate_stale_reward_set", False))
+    if domain in STALE_SAMPLE_DOMAINS and stale != reference_code:
+        out.append("stale reward set: the paper's z came from samples re-simulated without "
+                   "mj_forward" if reference_code
+                   else "stale reward set: replicate_stale_reward_set is on")
     if base == "hilp":
         batch = setting["batch_size"]
         if not pd.isna(batch) and int(batch) != HILP_BATCH:

@@ -97,12 +97,14 @@ def test_replication_grid_turns_switches_on_where_the_papers_code_had_them() -> 
     for method in ("sf_lap", "fb", "vcfb", "mcfb", "breeze"):
         assert by[method, "quadruped"].replicate_unscaled_actions
         assert by[method, "jaco"].replicate_jaco_top_right
-        assert by[method, "walker"].variant is None  # shares paper_full's walker runs
-        assert by[method, "jaco"].variant == "paper_code"
+        for domain in ("walker", "quadruped", "jaco"):  # process_timesteps' stale samples
+            assert by[method, domain].replicate_stale_reward_set
+            assert by[method, domain].variant == "paper_code"
     assert by["hilp", "walker"].max_episodes == 5000 and by["hilp", "jaco"].max_episodes == 20000
     assert not by["hilp", "jaco"].replicate_jaco_top_right  # HILP's code scores the true target
+    assert not by["hilp", "walker"].replicate_stale_reward_set  # nor re-simulates its samples
     paper = {(c.method, c.domain): c.config for c in cells(load_grid("paper_full"))}
-    assert by["fb", "walker"] == paper["fb", "walker"]
+    assert not paper["fb", "walker"].replicate_stale_reward_set
 
 
 def test_a_sweep_with_a_per_method_option_round_trips_through_save_grid(capsys,

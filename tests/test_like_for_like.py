@@ -43,22 +43,34 @@ def both_grids(tmp_path: Path) -> Path:
     """FB on jaco and quadruped as paper_full and paper_full_replication run them, HILP as both."""
     for seed in (0, 1, 2):
         _write(tmp_path, "fb", "jaco", seed)
-        _write(tmp_path, "fb", "jaco", seed, "paper_code", replicate_jaco_top_right=True)
+        _write(tmp_path, "fb", "jaco", seed, "paper_code", replicate_jaco_top_right=True,
+               replicate_stale_reward_set=True)
         _write(tmp_path, "fb", "quadruped", seed)
-        _write(tmp_path, "fb", "quadruped", seed, "paper_code", replicate_unscaled_actions=True)
+        _write(tmp_path, "fb", "quadruped", seed, "paper_code", replicate_unscaled_actions=True,
+               replicate_stale_reward_set=True)
         _write(tmp_path, "hilp", "jaco", seed, reward_set_seed=0)
         _write(tmp_path, "hilp", "jaco", seed, "paper_code", max_episodes=20000)
     return tmp_path
 
 
+STALE = "stale reward set: the paper's z came from samples re-simulated without mj_forward"
+
+
 def test_gaps_name_the_reason() -> None:
     plain = {"replicate_jaco_top_right": False, "replicate_unscaled_actions": False,
-             "batch_size": 512, "max_episodes": None}
-    assert like_for_like.gaps("fb", "jaco", "reach_top_right", plain) == [
+             "replicate_stale_reward_set": False, "batch_size": 512, "max_episodes": None}
+    stale = {**plain, "replicate_stale_reward_set": True}
+    assert like_for_like.gaps("fb", "jaco", "reach_top_right", stale) == [
         "reward target: the paper's reach_top_right used reach_bottom_right's target"]
-    assert like_for_like.gaps("fb", "jaco", "reach_top_left", plain) == []
-    assert like_for_like.gaps("fb", "walker", "run", plain) == []
-    assert like_for_like.gaps("breeze[x]", "quadruped", "walk", plain) == [
+    assert like_for_like.gaps("fb", "jaco", "reach_top_left", stale) == []
+    assert like_for_like.gaps("fb", "walker", "run", stale) == []
+    for domain in ("walker", "quadruped", "jaco"):  # every task of these domains, and the mean
+        assert STALE in like_for_like.gaps("sf_lap", domain, "whole_performance", plain)
+    assert like_for_like.gaps("fb", "walker", "run", plain) == [STALE]
+    assert like_for_like.gaps("fb", "point_mass_maze", "reach_top_left", plain) == []
+    assert like_for_like.gaps("hilp", "walker", "run", {**stale, "max_episodes": 5000}) == [
+        "stale reward set: replicate_stale_reward_set is on"]
+    assert like_for_like.gaps("breeze[x]", "quadruped", "walk", stale) == [
         "unscaled actions: the paper's code evaluated quadruped unscaled"]
     assert like_for_like.gaps("hilp", "quadruped", "walk", {**plain, "batch_size": 1024}) == [
         "HILP batch: 1024, the paper's 512", "HILP data: all episodes, the paper's code the "
@@ -92,8 +104,10 @@ def test_report_over_both_grids_marks_like_for_like_and_both_best_rules(both_gri
     result = build_report(both_grids, "both", reps=200, progress=False)
     comparison = pd.read_csv(result["out_dir"] / "tables" / "paper_comparison.csv")
     rows = comparison.set_index(["method", "domain", "task"])
-    assert rows.loc[("fb", "jaco", "reach_top_left"), "like_for_like"]
+    assert not rows.loc[("fb", "jaco", "reach_top_left"), "like_for_like"]
+    assert rows.loc[("fb", "jaco", "reach_top_left"), "reasons"] == STALE
     assert not rows.loc[("fb", "jaco", "reach_top_right"), "like_for_like"]
+    assert rows.loc[("fb[paper_code]", "jaco", "reach_top_left"), "like_for_like"]
     assert "reward target" in rows.loc[("fb", "jaco", "whole_performance"), "reasons"]
     assert rows.loc[("fb[paper_code]", "jaco", "reach_top_right"), "like_for_like"]
     assert not rows.loc[("fb", "quadruped", "walk"), "like_for_like"]

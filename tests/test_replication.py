@@ -192,3 +192,28 @@ def test_old_records_read_as_they_ran(tmp_path: Path) -> None:
     assert config_difference(path, fixed) == []
     assert reward_set_rule({}) == "fixed seed 0" and reward_set_rule({"reward_set_seed": None}) \
         == "run seed"
+
+
+def test_hilp_redraws_its_reward_set_at_every_evaluation(collected_root: Path,
+                                                         tmp_path: Path) -> None:
+    """seohongpark/HILP samples its inference transitions inside eval(): here each step has its
+    own draw (the same one when that step is evaluated again); reward_set_redraw=false keeps one
+    draw per run, and FB's reference draws once per run."""
+    def draws(**values) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        trainer = Trainer(_config(collected_root, tmp_path / "run", **values))
+        trainer.setup()
+        first = trainer.reward_sets_at(10)["stand"][0].clone()
+        second = trainer.reward_sets_at(20)["stand"][0].clone()
+        return first, second, trainer.reward_sets_at(10)["stand"][0]
+
+    first, second, again = draws(algorithm="hilp")
+    assert not torch.equal(first, second) and torch.equal(first, again)
+    for values in ({"algorithm": "hilp", "reward_set_redraw": False}, {"algorithm": "fb"}):
+        first, second, _ = draws(**values)
+        assert torch.equal(first, second), values
+    first, second, _ = draws(algorithm="fb", reward_set_redraw=True)
+    assert not torch.equal(first, second)
+    assert reward_set_rule({"algorithm": "hilp"}, method_redraws=True) == "fixed seed 0"
+    assert reward_set_rule({"algorithm": "hilp", "reward_set_seed": None,
+                            "reward_set_redraw": None}, method_redraws=True) \
+        == "run seed, per evaluation"

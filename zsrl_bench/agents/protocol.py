@@ -40,6 +40,9 @@ class MethodConfig:
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
     #: ranges of this method's own numeric fields (``agents/ranges.py`` has the shared names)
     RANGES: ClassVar[dict[str, Any]] = {}
+    #: whether the method's reference draws its reward-inference samples anew at every
+    #: evaluation (``reward_set_redraw=null`` follows it; False: one draw per run)
+    REDRAW_REWARD_SET: ClassVar[bool] = False
 
     @classmethod
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:

@@ -55,8 +55,8 @@ def run_grid(cfg: GridConfig) -> None:
     spec, all_cells, missing = _grid_cells(cfg)
     check_cell_options(all_cells, missing)
     if cfg.dry_run:
-        for cell in all_cells:
-            print(cell.command())
+        for cell in all_cells:  # the run folder as a shell comment: the line still runs as is
+            print(f"{cell.command()}  # {cell.run_dir}")
         if cfg.launcher == "local":
             known = [c for c in all_cells if c.method not in missing]
             _say(memory_note(known, cfg))

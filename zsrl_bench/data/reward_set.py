@@ -10,7 +10,11 @@ With ``resimulate`` (the ``replicate_unscaled_actions`` and ``replicate_resimula
 switches) each sample is re-simulated as zero-shot-rl's ``process_timesteps`` does: from the
 stored state before the transition, one control step with the stored action given to the
 actuators (unscaled with ``scale_actions=False``), pairing the re-simulated next observation with
-the rewards of the re-simulated next state, whose control is that action.
+the rewards of the re-simulated next state, whose control is that action. With ``stale`` (the
+``replicate_stale_reward_set`` switch) the samples are re-simulated as that code runs: in the
+draw's order, without recomputing derived quantities after ``set_state``, and with the resets of
+a fresh environment at the first sample and after every episode end
+(``EnvBatch.resimulate``).
 """
 
 from __future__ import annotations
@@ -31,30 +35,36 @@ REWARD_SET_SEED = 0  # the fixed draw's seed (reward_set_seed=0: this project's 
 
 
 def reward_set_rows(dataset: OfflineDataset, size: int = REWARD_SET_SIZE,
-                    seed: int = REWARD_SET_SEED) -> np.ndarray:
-    """[n] sorted next-state rows of the reward set (n = min(size, transitions))."""
+                    seed: int = REWARD_SET_SEED, draw_order: bool = False) -> np.ndarray:
+    """[n] next-state rows of the reward set (n = min(size, transitions)): sorted, or in the
+    order they were drawn (``draw_order``; the same rows)."""
     count = min(size, len(dataset))
     picks = np.random.default_rng(seed).choice(len(dataset), count, replace=False)
-    return np.sort(dataset.rows_np[picks])
+    rows = dataset.rows_np[picks]
+    return rows if draw_order else np.sort(rows)
 
 
 def reward_sets(dataset: OfflineDataset, dataset_path: Path, domain: str, tasks: Sequence[str],
                 size: int = REWARD_SET_SIZE, seed: int = REWARD_SET_SEED,
                 reward_of: Mapping[str, str] | None = None, resimulate: bool = False,
-                scale_actions: bool = True) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+                scale_actions: bool = True, stale: bool = False, reset_seed: int = 0
+                ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
     """{task: (next_obs [n, o], rewards [n])} on the dataset's device.
 
     Rewards come from the relabeled reward files when they exist, else from the stored physics.
     ``reward_of``: {task: the task whose reward labels it} (default: itself; the
     ``replicate_jaco_top_right`` switch maps reach_top_right to reach_bottom_right).
-    ``resimulate``: re-simulated samples, actions scaled or not (``scale_actions``; module doc).
+    ``resimulate``: re-simulated samples, actions scaled or not (``scale_actions``; module doc);
+    ``stale``: re-simulated as the references run it, in draw order, the hidden resets'
+    initial states drawn from ``reset_seed`` (implies ``resimulate``).
     """
     reward_of = dict(reward_of or {})
     sources = {task: reward_of.get(task, task) for task in tasks}
-    rows = reward_set_rows(dataset, size, seed)
+    rows = reward_set_rows(dataset, size, seed, draw_order=stale)
     device = dataset.device
-    if resimulate:
-        next_obs_np, computed = _resimulated(dataset, domain, rows, scale_actions)
+    if resimulate or stale:
+        next_obs_np, computed = _resimulated(dataset, domain, rows, scale_actions, stale,
+                                             reset_seed)
         next_obs = torch.as_tensor(next_obs_np, device=device)
         return {task: (next_obs, torch.as_tensor(computed[sources[task]].astype(np.float32),
                                                  device=device)) for task in tasks}
@@ -74,7 +84,8 @@ def reward_sets(dataset: OfflineDataset, dataset_path: Path, domain: str, tasks:
     return {task: (next_obs, labels[sources[task]]) for task in tasks}
 
 
-def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray, scale_actions: bool
+def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray, scale_actions: bool,
+                 stale: bool = False, reset_seed: int = 0
                  ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Re-simulated (next obs [n, o], {task: rewards [n]}) of the transitions ending at ``rows``:
     from physics row r - 1 (same episode: r is never an episode's first row) with action r."""
@@ -83,7 +94,8 @@ def _resimulated(dataset: OfflineDataset, domain: str, rows: np.ndarray, scale_a
     envs = EnvBatch(domain, [get_domain(domain).spec.tasks[0]], scale_actions=scale_actions)
     try:
         raw = dataset.raw
-        return envs.resimulate(np.asarray(raw.physics[rows - 1]), np.asarray(raw.actions[rows]))
+        return envs.resimulate(np.asarray(raw.physics[rows - 1]), np.asarray(raw.actions[rows]),
+                               stale=stale, reset_seed=reset_seed)
     finally:
         envs.close()
 

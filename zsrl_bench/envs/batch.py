@@ -285,28 +285,53 @@ class EnvBatch:
         of the batch makes them (``DomainEnv.controls``, broadcast over k)."""
         return self.envs[0].controls(actions)
 
-    def resimulate(self, states: np.ndarray, actions: np.ndarray
-                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def resimulate(self, states: np.ndarray, actions: np.ndarray, *, stale: bool = False,
+                   reset_seed: int = 0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """One control step from each stored physics state [n, p] with its action [n, a] (scaled
         or not, as the batch steps): (next obs [n, o] float32, {task: rewards [n] float64} for
-        every task of the domain). zero-shot-rl's reward inference, on environment 0's physics:
-        set the state, recompute derived quantities (``mj_forward``), set the control, step;
-        the step counter and episode end are not touched (no hidden reset).
+        every task of the domain), on environment 0's physics.
+
+        Default: set the state, recompute derived quantities (``mj_forward``), set the control,
+        step; the step counter and episode end are not touched (no hidden reset).
+
+        ``stale``: zero-shot-rl's and BREEZE's ``process_timesteps`` as it runs on a fresh
+        dm_control environment, sample by sample in the given order: ``set_state`` alone (the
+        step starts from the previous sample's derived quantities), then ``env.step``, which
+        resets instead of stepping on the first call and on the call after each episode end
+        (``control.Environment``: ``step_limit`` steps, so samples 0, limit + 1, ...; composer:
+        physics time at its limit). A reset sample is the initial state the environment's RNG
+        draws, seeded with ``reset_seed`` before the first reset, as a new environment with
+        that seed would be; its observation and rewards are those of that state.
         """
         if not self.lean:
             raise ValueError(f"resimulate needs the lean stepping path; domain "
                              f"{self.domain.spec.name} has none")
         env = self.envs[0]
-        physics = env.physics
-        model, data = self.mujoco_pairs[0]
         controls = self._controls(actions)
+        if stale:
+            env.reseed(int(reset_seed))
+        step_limit = getattr(env._env, "_step_limit", None)  # control.Environment's
+        reset_next, steps = stale, 0
         obs, inputs = [], []
         for state, control in zip(np.asarray(states, np.float64), controls, strict=True):
-            physics.set_state(state)
-            mujoco.mj_forward(model, data)
+            env.physics.set_state(state)
+            if reset_next:  # env.step() returns env.reset(): the stored state is discarded
+                env.reset()
+                self._bind_physics()  # composer builds a new physics at reset
+                data = self.mujoco_pairs[0][1]
+                obs.append(_read(data, self._obs_gathers))
+                inputs.append(_read(data, self._reward_gathers))
+                reset_next, steps = False, 0
+                continue
+            if not stale:
+                mujoco.mj_forward(*self.mujoco_pairs[0])
             o, r = self._step_chunk(control[None], np.array([0]))
             obs.append(o[0])
             inputs.append(r[0])
+            steps += 1
+            if stale:
+                reset_next = (self.mujoco_pairs[0][1].time >= self._time_limit
+                              if self._composer else steps >= step_limit)
         names = self.domain.spec.tasks
         if not obs:
             return (np.zeros((0, self.domain.spec.obs_dim), np.float32),

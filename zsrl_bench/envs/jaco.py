@@ -59,6 +59,15 @@ def task_rewards(physics: Any) -> dict[str, float]:
 class _FixedReach(RewardTask, reach.Reach):
     reward_fn = staticmethod(task_rewards)
 
+    def initialize_episode(self, physics: Any, random_state: np.random.RandomState) -> None:
+        """dm_control's ``Reach`` draws the target last from its (here one-point) box; the
+        ExORL task the data come from (``custom_dmc_tasks/jaco.py`` ``MultiTaskReach`` in
+        zero-shot-rl and BREEZE) sets the fixed target without a draw. Same episode start for
+        a seed, but a second reset of one environment starts where the references' does."""
+        self._hand.set_grasp(physics, close_factors=random_state.uniform())
+        self._tcp_initializer(physics, random_state)
+        physics.bind(self._target).pos = TARGETS[self.task_name]
+
 
 def _make_task(task: str) -> _FixedReach:
     obs_settings = observations.PERFECT_FEATURES

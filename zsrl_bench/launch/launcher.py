@@ -32,7 +32,8 @@ class LaunchOptions:
                                        "(cells_per_gpu per GPU on cuda)")
     cells_per_gpu: int = option(1, "cuda cells sharing one GPU, each its own process (local "
                                    "workers per GPU; on Slurm, cells per job and GPU)")
-    dry_run: bool = option(False, "print one `zsrl train ...` line per cell and exit")
+    dry_run: bool = option(False, "print one `zsrl train ...` line per cell (its run "
+                                          "folder as a trailing # comment) and exit")
     on_stale: str = option("refuse", "cells whose record holds another config: refuse | rerun "
                                      "(record moved aside) | keep")
     progress_every: float = option(30.0, "seconds between progress lines of running cells (in "

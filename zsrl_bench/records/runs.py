@@ -183,17 +183,28 @@ def regime_name(subsample: int | None) -> str:
 # config.yaml written before a field existed: the value that field's behaviour had then (a
 # missing key not listed here reads as the field's default)
 LEGACY_TRAIN_VALUES: dict[str, Any] = {"reward_set_seed": 0}
+# methods whose runs, before reward_set_redraw existed, drew once per run where the field's
+# default (null: the reference's rule) now redraws at every evaluation
+LEGACY_SINGLE_DRAW_METHODS = ("hilp",)
 
 
 def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
     """A config.yaml ``train`` section with the fields it predates filled in as they behaved."""
-    return {**{k: v for k, v in LEGACY_TRAIN_VALUES.items() if k not in train}, **train}
+    legacy = dict(LEGACY_TRAIN_VALUES)
+    if train.get("algorithm") in LEGACY_SINGLE_DRAW_METHODS:
+        legacy["reward_set_redraw"] = False
+    return {**{k: v for k, v in legacy.items() if k not in train}, **train}
 
 
-def reward_set_rule(train: dict[str, Any]) -> str:
-    """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``."""
-    seed = with_legacy_values(train).get("reward_set_seed")
-    return "run seed" if seed is None else f"fixed seed {seed}"
+def reward_set_rule(train: dict[str, Any], method_redraws: bool = False) -> str:
+    """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``, with
+    ``, per evaluation`` when it was drawn anew at each (``method_redraws``: the method's
+    reference rule, which ``reward_set_redraw: null`` follows)."""
+    train = with_legacy_values(train)
+    seed = train.get("reward_set_seed")
+    rule = "run seed" if seed is None else f"fixed seed {seed}"
+    redraw = train.get("reward_set_redraw")
+    return rule + (", per evaluation" if (method_redraws if redraw is None else redraw) else "")
 
 
 def method_label(algorithm: str, variant: str | None) -> str:

@@ -44,6 +44,10 @@ class TrainConfig:
     reward_set_seed: int | None = option(None, "seed of the reward-inference draw; None: the "
                                                "run's seed (as the references); 0: one draw "
                                                "for every run (this project's former rule)")
+    reward_set_redraw: bool | None = option(None, "draw the reward-inference set anew at "
+                                                  "every evaluation (seeded by the draw's seed "
+                                                  "and the step); null: as the method's "
+                                                  "reference (HILP: yes; others: once per run)")
     replicate_jaco_top_right: bool = option(False, "jaco: score reach_top_right (and infer its "
                                                    "z) with reach_bottom_right's target, as "
                                                    "zero-shot-rl's and BREEZE's code do")
@@ -56,6 +60,11 @@ class TrainConfig:
                                                         "zero-shot-rl's reward inference; "
                                                         "default: ExORL's relabelling (state "
                                                         "only)")
+    replicate_stale_reward_set: bool = option(False, "re-simulate the reward set as "
+                                                     "zero-shot-rl's and BREEZE's "
+                                                     "process_timesteps runs it: draw order, "
+                                                     "no mj_forward after set_state, the fresh "
+                                                     "environment's hidden resets")
     z_from_goal: bool = option(False, "point_mass_maze: infer each task's z from its goal state "
                                       "(x, y, 0, 0), as zero-shot-rl does; default: from the "
                                       "reward-labelled samples")
@@ -167,7 +176,7 @@ def check_train_config(cfg: TrainConfig) -> None:
                           f"or an integer >= 0")
     try:
         check_switches(cfg.domain, cfg.replicate_jaco_top_right, cfg.replicate_unscaled_actions,
-                       cfg.replicate_resimulated_rewards)
+                       cfg.replicate_resimulated_rewards, cfg.replicate_stale_reward_set)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     if cfg.matmul_precision not in ("highest", "high", "medium"):

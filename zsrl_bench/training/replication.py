@@ -1,5 +1,5 @@
 """Replication switches: the places where the code behind the paper's numbers evaluated a
-task differently from its definition. Both are off by default (the harness scores the tasks as
+task differently from its definition. All are off by default (the harness scores the tasks as
 ExORL defines them and as its data were collected); a run turns them on to reproduce a paper
 cell made by that code.
 
@@ -19,6 +19,12 @@ cell made by that code.
   cartpole's small-control terms); the default is ExORL's, the dataset's own definition. The
   switch re-simulates the reward-inference samples (actions scaled, unless
   ``replicate_unscaled_actions`` is also on).
+- ``replicate_stale_reward_set``: that re-simulation as ``process_timesteps`` runs it on its
+  fresh environment: samples in the order drawn, ``physics.set_state`` without ``mj_forward``
+  (each step starts from the previous sample's derived quantities), and ``env.step``'s hidden
+  resets (the first sample, and the one after each episode end, is an initial state instead of
+  a step). The environment's RNG is the run seed's (``cdmc.make(task_kwargs={"random": seed})``)
+  except on jaco, whose ``dmc.make`` uses its default seed 1 (``STALE_RESET_SEEDS``).
 
 This module is the one list of which switch applies where; it imports no simulator (the
 options and their checks load without MuJoCo).
@@ -36,15 +42,25 @@ UNSCALED_DOMAINS = ("walker", "quadruped")
 RESIMULATED_DOMAINS = ("walker", "quadruped", "jaco", "point_mass_maze", "cheetah", "cartpole")
 SWITCH_DOMAINS = {"replicate_jaco_top_right": ("jaco",),
                   "replicate_unscaled_actions": UNSCALED_DOMAINS,
-                  "replicate_resimulated_rewards": RESIMULATED_DOMAINS}
+                  "replicate_resimulated_rewards": RESIMULATED_DOMAINS,
+                  "replicate_stale_reward_set": RESIMULATED_DOMAINS}
+# the seed of the reward environment's RNG where it is not the run's (zero-shot-rl's and BREEZE's
+# rewards/__init__.py build jaco's with dmc.make(name=...), whose seed defaults to 1)
+STALE_RESET_SEEDS = {"jaco": 1}
+
+
+def stale_reset_seed(domain: str, run_seed: int) -> int:
+    """The seed of the hidden resets' initial states under ``replicate_stale_reward_set``."""
+    return STALE_RESET_SEEDS.get(domain, run_seed)
 
 
 def check_switches(domain: str, jaco_top_right: bool, unscaled_actions: bool,
-                   resimulated_rewards: bool = False) -> None:
+                   resimulated_rewards: bool = False, stale_reward_set: bool = False) -> None:
     """A switch turned on for a domain it does not apply to gets one line (no silent no-op)."""
     for name, on in (("replicate_jaco_top_right", jaco_top_right),
                      ("replicate_unscaled_actions", unscaled_actions),
-                     ("replicate_resimulated_rewards", resimulated_rewards)):
+                     ("replicate_resimulated_rewards", resimulated_rewards),
+                     ("replicate_stale_reward_set", stale_reward_set)):
         if on and domain not in SWITCH_DOMAINS[name]:
             raise ValueError(f"{name}=true applies to domain "
                              f"{' or '.join(SWITCH_DOMAINS[name])}, not {domain}; set it only "

@@ -15,6 +15,7 @@ import time
 import traceback
 from typing import Any
 
+import numpy as np
 import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
@@ -56,7 +57,7 @@ from zsrl_bench.training.config import (
 from zsrl_bench.training.diagnostics import save_samples, value_samples
 from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
 from zsrl_bench.training.identity import config_difference, config_yaml, run_config
-from zsrl_bench.training.replication import reward_tasks
+from zsrl_bench.training.replication import reward_tasks, stale_reset_seed
 from zsrl_bench.training.tracking import Tracker, make_tracker
 
 
@@ -168,13 +169,9 @@ class Trainer:
             reference = raw.observations[0]
             self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
                                                 device=self.device) for task in self.tasks}
-        elif not per_task:
-            self.reward_sets = reward_sets(self.dataset, self.dataset_path, cfg.domain,
-                                           self.tasks, cfg.reward_set_size, self.reward_set_draw,
-                                           reward_of=self.reward_of,
-                                           resimulate=(cfg.replicate_unscaled_actions
-                                                       or cfg.replicate_resimulated_rewards),
-                                           scale_actions=not cfg.replicate_unscaled_actions)
+        elif not per_task and not self.redraws_reward_set:
+            self.reward_sets = self._draw_reward_sets(self.reward_set_draw)
+        self._reward_sets_step: int | None = None  # the step self.reward_sets were drawn for
         self.batch_size = self.algo_cfg.batch_size
 
     def _save_checkpoint(self, step: int) -> None:
@@ -215,6 +212,35 @@ class Trainer:
         """The seed of the reward-inference rows: ``reward_set_seed``, else the run's seed."""
         return self.cfg.seed if self.cfg.reward_set_seed is None else self.cfg.reward_set_seed
 
+    @property
+    def redraws_reward_set(self) -> bool:
+        """Whether each evaluation draws its own reward-inference set (``reward_set_redraw``,
+        null: the method's reference rule, ``REDRAW_REWARD_SET``)."""
+        if self.cfg.reward_set_redraw is not None:
+            return bool(self.cfg.reward_set_redraw)
+        return bool(getattr(self.spec.config_cls, "REDRAW_REWARD_SET", False))
+
+    def _draw_reward_sets(self, seed: int) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        cfg = self.cfg
+        return reward_sets(self.dataset, self.dataset_path, cfg.domain, self.tasks,
+                           cfg.reward_set_size, seed, reward_of=self.reward_of,
+                           resimulate=(cfg.replicate_unscaled_actions
+                                       or cfg.replicate_resimulated_rewards),
+                           scale_actions=not cfg.replicate_unscaled_actions,
+                           stale=cfg.replicate_stale_reward_set,
+                           reset_seed=stale_reset_seed(cfg.domain, cfg.seed))
+
+    def reward_sets_at(self, step: int) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        """{task: (next_obs [n, o], rewards [n])} that the evaluation at ``step`` infers z from:
+        the run's one draw, or with ``redraws_reward_set`` a draw of its own, seeded by
+        (``reward_set_draw``, step), so a re-evaluation of that step sees the same samples."""
+        if not self.redraws_reward_set:
+            return self.reward_sets
+        if self._reward_sets_step != step:
+            seed = int(np.random.SeedSequence([self.reward_set_draw, step]).generate_state(1)[0])
+            self.reward_sets, self._reward_sets_step = self._draw_reward_sets(seed), step
+        return self.reward_sets
+
     def infer_z_from_reward(self, reward: CustomReward) -> torch.Tensor:
         """z [d] of a user's reward function, labelled on the rows a task's reward set uses."""
         if self.spec.agent_cls.per_task:
@@ -228,16 +254,17 @@ class Trainer:
                                               self.cfg.reward_set_size, self.reward_set_draw)
         return self.agent.infer_z_from_rewards(next_obs, rewards)
 
-    def infer_z(self) -> dict[str, torch.Tensor]:
+    def infer_z(self, step: int = 0) -> dict[str, torch.Tensor]:
+        """{task: z [d]} for the evaluation at ``step``."""
         if self.spec.agent_cls.per_task:
             return {task: self.agent.z_for_task(task) for task in self.tasks}
         if self.goals:
             return {task: self.agent.infer_z_from_goal(goal) for task, goal in self.goals.items()}
         return {task: self.agent.infer_z_from_rewards(obs, rewards)
-                for task, (obs, rewards) in self.reward_sets.items()}
+                for task, (obs, rewards) in self.reward_sets_at(step).items()}
 
     def evaluate(self, step: int) -> list[TaskResult]:
-        z_by_task = self.infer_z()
+        z_by_task = self.infer_z(step)
         if self._eval_envs is None:  # built once per run, reseeded at every evaluation
             self._eval_envs = self.make_eval_envs(list(z_by_task), self.cfg.eval_episodes,
                                                   self.cfg.eval_workers)
@@ -462,7 +489,7 @@ def run_eval(cfg: EvalConfig) -> None:
     trainer.setup()
     step = trainer._load_checkpoint()
     if reward is None:
-        z_by_task = trainer.infer_z()
+        z_by_task = trainer.infer_z(step)
         label, out = None, record.path / "reeval" / f"step_{step}.csv"
     else:
         z_by_task = {trainer.tasks[0]: trainer.infer_z_from_reward(reward)}

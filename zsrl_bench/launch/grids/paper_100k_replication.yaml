@@ -1,6 +1,7 @@
 # Table 2 of the BREEZE paper (100k-transition subsamples) as the paper's code made it: jaco's
-# reach_top_right with reach_bottom_right's target and quadruped with unscaled actions, as in
-# paper_full_replication.yaml (docs/replication.md). Walker cells are paper_100k's.
+# reach_top_right with reach_bottom_right's target, quadruped with unscaled actions and the
+# reward-inference samples re-simulated from stale physics, as in paper_full_replication.yaml
+# (docs/replication.md).
 # 4 methods x 3 domains x 4 datasets x 5 seeds = 240 cells (GPU work).
 name: paper_100k_replication
 protocol: 2  # the evaluation protocol (CHANGELOG.md)
@@ -16,8 +17,10 @@ train:
   eval_episodes: 10
   device: cuda
 domain_train:
-  quadruped: {replicate_unscaled_actions: true, variant: paper_code}
-  jaco: {replicate_jaco_top_right: true, variant: paper_code}
+  walker: {replicate_stale_reward_set: true, variant: paper_code}
+  quadruped: {replicate_unscaled_actions: true, replicate_stale_reward_set: true,
+              variant: paper_code}
+  jaco: {replicate_jaco_top_right: true, replicate_stale_reward_set: true, variant: paper_code}
 slurm:
   time_min: 1440
   gpus: 1

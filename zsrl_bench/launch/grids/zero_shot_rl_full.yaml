@@ -7,6 +7,9 @@
 # from rewards. Tasks are ExORL's (quadruped: stand, walk, run, jump; zero-shot-rl's paper
 # evaluates its own stand, roll, roll_fast, jump, escape, which this harness does not have).
 # zero_shot_rl_100k.yaml is the same on the 100k-transition subsample (the paper's main regime).
+# Its runs live under the variant zero_shot_rl (.../fb/zero_shot_rl/seed_0), apart from the
+# paper grids' runs of the same cells, which evaluate every 10,000 updates.
+# zero_shot_rl_full_replication.yaml turns on that code's quirks as well.
 # CQL trains one learner per task in each run (docs/methods/cql.md); `zsrl report` then also
 # normalises every score by CQL's, task by task (its Figure 2).
 # 5 methods x 4 domains x 3 datasets x 5 seeds = 300 runs of 1M updates each (GPU work).
@@ -23,6 +26,7 @@ train:
   eval_every: 20000
   eval_episodes: 10
   device: cuda
+  variant: zero_shot_rl
 cell_train:
   - methods: [sf_lap, fb, vcfb, mcfb]
     domains: [point_mass_maze]
