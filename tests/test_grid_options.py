@@ -179,3 +179,17 @@ variants:
     assert (results / "runs/walker/local-random/full/fb/fixed/seed_0/final.json").is_file()
     html = (results / "reports" / "variants" / "report.html").read_text()
     assert "FB [fixed]" in html
+
+
+def test_exorl_td3_bc_grid_is_exorls_protocol() -> None:
+    """denisyarats/exorl config.yaml: 500k updates, evaluations every 10k of 10 episodes; its
+    loader's 4 workers x 250,000-transition cap (an episode crossing the cap kept) hold 251
+    episodes each: the first 1,004 sorted episodes."""
+    workers, cap, episode = 4, 1_000_000 // 4, 1_000
+    per_worker = cap // episode + 1  # loads while its size is not above the cap
+    found = {c.config.max_episodes for c in cells(load_grid("exorl_td3_bc"))}
+    assert found == {workers * per_worker} == {1004}
+    for cell in cells(load_grid("exorl_td3_bc")):
+        assert (cell.config.steps, cell.config.eval_every, cell.config.eval_episodes) == (
+            500_000, 10_000, 10)
+        assert cell.method == "td3_bc" and cell.config.variant == "exorl"
