@@ -113,6 +113,10 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         raise UserError(f"none of the {len(runs)} runs under {root / 'runs'} has an evaluation "
                         f"to report ({counts}{hint})")
     log(f"read {len(runs)} runs ({counts}), {len(store.returns):,} returns")
+    if len(protocol_versions(used)) > 1:
+        log(f"note: these runs record different evaluation protocols "
+            f"({', '.join(protocol_versions(used))}; None: before protocol 2); report.md says so "
+            f"and CHANGELOG.md says what differs")
     timings["read"] = time.perf_counter() - tick
 
     tick = time.perf_counter()
@@ -252,6 +256,13 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
             "missing": missing, "timings": timings, "by_reference": by_reference}
 
 
+def protocol_versions(runs: pd.DataFrame) -> list[str]:
+    """The evaluation protocol versions the runs record, sorted ("None": not recorded)."""
+    if "protocol" not in runs:
+        return []
+    return sorted({"None" if pd.isna(v) else str(int(v)) for v in runs["protocol"]})
+
+
 def _remove_stale(out: Path, files: list[Path]) -> None:
     """Delete what an earlier build left in tables/ and figures/ that this one did not write
     (e.g. the figure of a method no longer in the grid), so the folder matches report.md."""
@@ -274,7 +285,7 @@ def _runs_section(runs: pd.DataFrame, used: pd.DataFrame, missing: list[Cell],
     lines += [f"{len(runs)} run director{'ies' if len(runs) != 1 else 'y'}: "
               + ", ".join(f"{n} {s}" for s, n in counts.items())
               + f"; {len(used)} used in the numbers below. Cells: finished/runs found.", ""]
-    versions = sorted({str(v) for v in used["protocol"]}) if "protocol" in used else []
+    versions = protocol_versions(used)
     if len(versions) > 1:  # e.g. "2" and "None" (a run from before runs recorded it)
         lines += [f"These runs record different evaluation protocol versions ("
                   f"{', '.join(versions)}; None: not recorded, before protocol 2): "

@@ -161,7 +161,7 @@ def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = 
         if keep(row):
             rows.append(row)
             configs[row["run"]] = config
-    columns = ["run", *RUN_KEY, "source", "status", "step", "steps", "error", "path"]
+    columns = ["run", *RUN_KEY, "source", "status", "step", "steps", "error", "protocol", "path"]
     runs = pd.DataFrame(rows, columns=columns)
     for name in RUN_CATEGORIES:
         runs[name] = pd.Categorical(runs[name].astype(str))
@@ -169,12 +169,25 @@ def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = 
     runs["step"] = runs["step"].astype("int64")
     runs["steps"] = runs["steps"].astype("Int64")
     runs["error"] = runs["error"].astype(object).where(runs["error"].notna(), None)
+    runs["protocol"] = runs["protocol"].astype("Int64")  # <NA>: recorded none (before protocol 2)
     return runs, configs
 
 
 def _empty_eval() -> pd.DataFrame:
     return pd.DataFrame({k: pd.Series(dtype=v if v != "str" else object)
                          for k, v in EVAL_DTYPES.items()})
+
+
+def _check_finite(frame: pd.DataFrame, file: Path) -> None:
+    """A NaN or infinite return would be dropped by the IQM or pick the best step: refuse it,
+    naming the file's line (header = line 1)."""
+    bad = ~np.isfinite(frame["return"].to_numpy(dtype=np.float64))
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        value = frame["return"].iloc[row]
+        raise UserError(f"{file}, line {row + 2}: return {value} is not a finite number "
+                        f"({int(bad.sum())} such row(s)); an evaluation never writes one: fix or "
+                        f"delete those rows, or move that run away")
 
 
 def read_returns(runs: pd.DataFrame) -> pd.DataFrame:
@@ -184,12 +197,14 @@ def read_returns(runs: pd.DataFrame) -> pd.DataFrame:
         file = Path(path) / "eval.csv"
         if file.is_file() and file.stat().st_size:
             try:
-                frames.append(pd.read_csv(file, usecols=list(EVAL_DTYPES), dtype=EVAL_DTYPES,
-                                          float_precision="round_trip"))
+                frame = pd.read_csv(file, usecols=list(EVAL_DTYPES), dtype=EVAL_DTYPES,
+                                    float_precision="round_trip")
             except (ValueError, pd.errors.ParserError) as err:
                 detail = " ".join(str(err).split())[:120]
                 raise UserError(f"{file}: not rows of step,task,episode,return ({detail}); fix "
                                 f"or delete the bad rows, or move that run away") from None
+            _check_finite(frame, file)
+            frames.append(frame)
         else:
             frames.append(_empty_eval())
     body = pd.concat(frames, ignore_index=True) if frames else _empty_eval()
@@ -248,12 +263,20 @@ def read_diagnostics(runs: pd.DataFrame) -> pd.DataFrame:
         found = diagnostics_steps(path)
         if not found:
             continue
-        with np.load(Path(path) / "diagnostics" / f"step_{found[-1]}.npz") as npz:
-            for name in npz.files:
-                values.append(npz[name].astype(np.float64).ravel())
-                owner.append(i)
-                steps.append(found[-1])
-                names.append(name)
+        file = Path(path) / "diagnostics" / f"step_{found[-1]}.npz"
+        try:
+            with np.load(file) as npz:
+                arrays = {name: npz[name].astype(np.float64).ravel() for name in npz.files}
+        except Exception as err:  # noqa: BLE001 - zip, pickle or dtype errors: name the file
+            detail = " ".join(str(err).split())[:100] or type(err).__name__
+            raise UserError(f"{file}: not a diagnostics file of M and Q samples ({detail}); "
+                            f"delete it (the run's next evaluation writes a new one) or move "
+                            f"that run away") from None
+        for name, array in arrays.items():
+            values.append(array)
+            owner.append(i)
+            steps.append(found[-1])
+            names.append(name)
     columns = ["run", *RUN_KEY, "step", "task", "kind", "value"]
     if not values:
         return pd.DataFrame({c: pd.Series(dtype=float if c == "value" else object)

@@ -128,18 +128,21 @@ def interrupt_at_update(trainer, n: int, monkeypatch) -> None:
     monkeypatch.setattr(trainer.spec.agent_cls, "update", original)
 
 
-def tiny_walker_run(root: Path, steps: int = 4, eval_episodes: int = 1, **options: Any) -> Path:
-    """Collect 2 random walker episodes under ``root/data`` and train a tiny FB run on them into
-    ``root/results`` (its default folder, runs/walker/local-random/full/fb/seed_0), with other
-    ``TrainConfig`` ``options``; returns the run folder."""
+def tiny_walker_run(root: Path, steps: int = 4, eval_episodes: int = 1, algorithm: str = "fb",
+                    tasks: tuple[str, ...] = ("stand",), **options: Any) -> Path:
+    """Collect 2 random walker episodes under ``root/data`` and train a tiny run of
+    ``algorithm`` (FB) on them into ``root/results`` (its default folder,
+    runs/walker/local-random/full/<algorithm>/seed_0), with other ``TrainConfig`` ``options``;
+    returns the run folder."""
     from zsrl_bench.data.collect import collect
     from zsrl_bench.training.trainer import TrainConfig, Trainer
 
     collect("walker", "random", 2, root / "data", seed=0, log=lambda _: None)
-    cfg = TrainConfig(algorithm="fb", domain="walker", dataset="random", source="local", seed=0,
-                      steps=steps, eval_every=steps, eval_episodes=eval_episodes, log_every=2,
-                      tasks=["stand"], preset="tiny", reward_set_size=300, progress=False,
+    options = {"log_every": 2, **options}
+    cfg = TrainConfig(algorithm=algorithm, domain="walker", dataset="random", source="local",
+                      seed=0, steps=steps, eval_every=steps, eval_episodes=eval_episodes,
+                      tasks=list(tasks), preset="tiny", reward_set_size=300, progress=False,
                       results_root=str(root / "results"), data_root=str(root / "data"),
                       **options)
     Trainer(cfg).run()
-    return root / "results/runs/walker/local-random/full/fb/seed_0"
+    return root / f"results/runs/walker/local-random/full/{algorithm}/seed_0"

@@ -253,9 +253,11 @@ def test_full_disk_while_collecting_is_one_line_and_leaves_no_partial_file(capsy
 
     monkeypatch.setattr(exorl.np, "savez_compressed", full)
     capsys.readouterr()
-    assert main(["collect", "domain=walker", "episodes=1", f"data_root={tmp_path}"]) == 1
+    # a full disk is the user's to fix, like any unusable path: exit 2 (issue 38)
+    assert main(["collect", "domain=walker", "episodes=1", f"data_root={tmp_path}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("zsrl collect: error: No space left on device")
+    assert "the disk is full" in err[0]
     assert not list((tmp_path / "local" / "walker" / "random" / "buffer").glob("*.npz"))
 
 

@@ -50,7 +50,8 @@ def test_a_shipped_reward_as_a_function_gives_the_task_numbers(run: Path) -> Non
     assert cli.main(["eval", f"run_dir={run_dir}", "tasks=[stand]"]) == 0
     assert cli.main(["eval", f"run_dir={run_dir}", f"reward={run / 'my_rewards.py'}:stand"]) == 0
     shipped = _returns(run_dir / "reeval" / "step_4.csv")
-    custom = _returns(run_dir / "reeval" / "reward_my_rewards-stand" / "step_4.csv")
+    [folder] = (run_dir / "reeval").glob("reward_my_rewards-stand-*")  # + the file's digest
+    custom = _returns(folder / "step_4.csv")
     assert [t for t, _ in custom] == ["my_rewards-stand"] * 2
     assert [r for _, r in custom] == pytest.approx([r for _, r in shipped], abs=1e-6)
     assert shipped != [(t, 0.0) for t, _ in shipped]
@@ -62,7 +63,8 @@ def test_a_transition_reward_runs(run: Path) -> None:
     code = cli.main(["eval", f"run_dir={run / 'run'}",
                      f"reward={run / 'my_rewards.py'}:height"])
     assert code == 0
-    rows = _returns(run / "run" / "reeval" / "reward_my_rewards-height" / "step_4.csv")
+    [folder] = (run / "run" / "reeval").glob("reward_my_rewards-height-*")
+    rows = _returns(folder / "step_4.csv")
     assert len(rows) == 2 and all(r != 0.0 for _, r in rows)
 
 

@@ -14,6 +14,7 @@ from typing import Any
 from zsrl_bench.cli.schemas import COMMANDS, Command
 from zsrl_bench.core import signals
 from zsrl_bench.core.errors import RunFailed, UserError
+from zsrl_bench.core.offscreen_gl import check_mujoco_gl
 from zsrl_bench.launch.cell import EXIT_LOCKED
 from zsrl_bench.records.lock import RunLocked
 
@@ -91,7 +92,20 @@ PATH_ERRORS = {
     errno.EISDIR: "it is a folder where a file is expected; fix the path",
     errno.ELOOP: "the path runs in a loop of symbolic links; fix the links or the path",
     errno.ENAMETOOLONG: "the path is too long; choose a shorter one",
+    errno.ENOSPC: "the disk is full; free space or choose another folder and rerun the same "
+                  "command",
 }
+
+
+def _after_interrupt(name: str) -> str:
+    """What an interrupted command leaves and how to go on."""
+    if name == "download":
+        return "rerun the same command to resume (a download continues from its partial file)"
+    if name == "collect":
+        return "rerun the same command to resume (a collection keeps its saved episodes)"
+    if name in ("train", "grid"):
+        return "rerun the same command to resume (a run continues from its last checkpoint)"
+    return "nothing half-written was kept; rerun the same command to start it again"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
 
             print(command_help(name, cmd.help))
             return 0
+        check_mujoco_gl()  # before any simulator import reads it
         with signals.handling():  # SIGTERM (Slurm's preemption) stops as Ctrl-C does
             return _run_command(name, cmd, flags, overrides)
     except BrokenPipeError:  # e.g. `zsrl grid dry_run=true | head`
@@ -134,9 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"zsrl {name}: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as err:
-        resumes = ("a download continues from its partial file" if name == "download" else
-                   "a run continues from its last checkpoint")
-        what = getattr(err, "message", "") or f"rerun the same command to resume ({resumes})"
+        what = getattr(err, "message", "") or _after_interrupt(name)
         signame = f" ({err.name})" if isinstance(err, signals.Interrupted) else ""
         print(f"zsrl {name}: interrupted{signame}; {what}", file=sys.stderr)
         return err.exit_code if isinstance(err, signals.Interrupted) else 130

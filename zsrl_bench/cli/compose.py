@@ -220,6 +220,17 @@ def _typed(schema: Schema, cfg: DictConfig, layer: dict[str, Any] | None) -> Any
         raise ConfigError(_explain(err, schema, layer)) from None
 
 
+def _check_agent_value(override: Any) -> None:
+    """``agent=fb`` reads as a method name; ``agent`` holds per-field method overrides."""
+    if override.key_or_group != "agent" or override.is_delete():
+        return
+    value = override.value()
+    if not isinstance(value, dict):
+        raise ConfigError(f"agent={override.get_value_element_as_str()}: agent takes the method's "
+                          f"fields, agent.<field>=<value> (e.g. agent.batch_size=256); the method "
+                          f"itself is algorithm=<name>")
+
+
 def compose(schema: Schema, args: Sequence[str], full_layer: bool = False) -> Composed:
     """The typed config of one job from its overrides ``args``.
 
@@ -233,6 +244,7 @@ def compose(schema: Schema, args: Sequence[str], full_layer: bool = False) -> Co
             raise ConfigError(f"{override.input_line!r} is a sweep: add -m to run one job per "
                               f"value (zsrl {schema.name} -m ...)")
         _check_key(schema, override)
+        _check_agent_value(override)
     held = [o for o in parsed if _root(o) in schema.layer_keys]
     with _hydra():
         _store(schema, None, parsed)

@@ -9,7 +9,20 @@ from __future__ import annotations
 import ctypes.util
 import os
 
+from zsrl_bench.core.errors import UserError
+
 GL_LIBRARIES = {"egl": "EGL", "osmesa": "OSMesa"}  # MUJOCO_GL backend -> the library it loads
+# the values dm_control's _render/constants.py accepts (it raises a long traceback otherwise)
+MUJOCO_GL_VALUES = ("glfw", "egl", "osmesa", "on", "enable", "enabled", "true", "1", "off",
+                    "disable", "disabled", "false", "0")
+
+
+def check_mujoco_gl() -> None:
+    """A ``MUJOCO_GL`` that dm_control would reject at import is one line naming what works."""
+    value = os.environ.get("MUJOCO_GL")
+    if value is not None and value not in ("", *MUJOCO_GL_VALUES):
+        raise UserError(f"MUJOCO_GL={value}: dm_control knows glfw (a display), egl or osmesa "
+                        f"(offscreen) and off; set one of those or unset it")
 
 
 def offscreen_gl_default() -> None:

@@ -64,7 +64,11 @@ class RawDataset:
 def _cache_key(files: list[Path]) -> str:
     digest = hashlib.sha1(f"v{_CACHE_VERSION}".encode())
     for path in files:
-        stat = path.stat()
+        try:
+            stat = path.stat()
+        except OSError as err:  # a dangling or looping link, a vanished file: name it
+            raise DatasetError(f"{path}: unreadable episode file ({err.strerror or err}); fix or "
+                               f"remove it, then rerun the same command") from None
         digest.update(f"{path.name}:{stat.st_size}:{stat.st_mtime_ns};".encode())
     return digest.hexdigest()[:16]
 

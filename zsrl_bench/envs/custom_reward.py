@@ -15,6 +15,7 @@ is not a finite number is a one-line error naming it.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import inspect
@@ -40,12 +41,20 @@ class CustomReward:
     name: str
     kind: str
     fn: Callable[..., Any]
+    source: str = ""  # the module's resolved file (or its name): what tells two same names apart
 
     @property
     def label(self) -> str:
         """A file-name-safe label (``my_rewards.py:far_left`` -> ``my_rewards-far_left``)."""
         stem = Path(self.name.rpartition(":")[0]).stem or self.name.rpartition(":")[0]
         return f"{stem}-{self.name.rpartition(':')[2]}"
+
+    @property
+    def key(self) -> str:
+        """``label`` and 8 hex digits of the module file's resolved path: the name of its output
+        folders, so two files of one name in two folders never share one."""
+        digest = hashlib.sha1((self.source or self.name).encode()).hexdigest()[:8]
+        return f"{self.label}-{digest}"
 
     def _checked(self, value: Any) -> float:
         try:
@@ -89,7 +98,7 @@ def _import(module_name: str, where: str) -> Any:
             spec.loader.exec_module(module)
             return module
         return importlib.import_module(module_name)
-    except Exception as err:  # noqa: BLE001 - any failure to import: one line naming it
+    except (Exception, SystemExit) as err:  # noqa: BLE001 - any failure to import: one line
         detail = " ".join(str(err).split())[:160] or type(err).__name__
         raise UserError(f"{where}: module {module_name!r} does not import "
                         f"({type(err).__name__}: {detail}); give <module>:<function> with an "
@@ -118,7 +127,9 @@ def as_reward(reward: str | Callable[..., Any] | CustomReward) -> CustomReward:
     if not callable(reward):
         raise UserError(f"reward={reward!r}: give a function or <module>:<function>")
     name = f"{getattr(reward, '__module__', '')}:{getattr(reward, '__qualname__', 'reward')}"
-    return CustomReward(name, _kind(reward, f"reward={name}", name), reward)
+    code = getattr(reward, "__code__", None)
+    source = f"{code.co_filename}:{code.co_firstlineno}" if code is not None else name
+    return CustomReward(name, _kind(reward, f"reward={name}", name), reward, source)
 
 
 def load_reward(spec: str, key: str = "reward") -> CustomReward:
@@ -132,4 +143,6 @@ def load_reward(spec: str, key: str = "reward") -> CustomReward:
     fn = getattr(module, function, None)
     if not callable(fn):
         raise UserError(f"{where}: {module_name!r} has no function {function!r}")
-    return CustomReward(str(spec), _kind(fn, where, function), fn)
+    source = getattr(module, "__file__", None)
+    return CustomReward(str(spec), _kind(fn, where, function), fn,
+                        str(Path(source).resolve()) if source else module_name)

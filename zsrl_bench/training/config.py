@@ -6,6 +6,7 @@ without importing torch.
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -159,11 +160,30 @@ def check_device(device: str | None, key: str = "device") -> None:
         raise ConfigError(f"{key}={device}: use cpu, cuda or cuda:N (N >= 0: a GPU index)")
 
 
+def available_cores() -> int:
+    """The CPU cores this process may run on (its affinity, as Slurm or taskset set it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def check_threads(cfg: Any, keys: tuple[str, ...] = ("threads", "eval_workers")) -> None:
+    """More threads than cores only slows a run down (each waits for a core): refused."""
+    cores = available_cores()
+    for key in keys:
+        value = getattr(cfg, key, None)
+        if value is not None and value > cores:
+            raise ConfigError(f"{key}={value}: this machine gives this process {cores} CPU "
+                              f"core(s); use {key}<={cores} (or leave it unset)")
+
+
 def check_train_config(cfg: TrainConfig) -> None:
     """One line naming the option, its value and the allowed range for an out-of-range count or
     seed, an unknown domain, source or device, a replication switch on a domain it does not apply
     to, or a variant that is no folder name."""
     check_counts(cfg, COUNTS)
+    check_threads(cfg)
     if cfg.seed < 0:
         raise ConfigError(f"seed={cfg.seed}: must be an integer >= 0")
     for key, value, known in (("domain", cfg.domain, DOMAIN_NAMES),

@@ -68,17 +68,38 @@ class ZeroShotPolicy:
         if observations is None or rewards is None:
             raise ValueError("observations= and rewards= go together")
         obs, values = self._tensor(observations), self._tensor(rewards).reshape(-1)
-        if obs.ndim != 2 or obs.shape[0] != values.shape[0]:
+        if obs.ndim != 2 or obs.shape[0] != values.shape[0] or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observations {tuple(obs.shape)} and rewards "
-                             f"{tuple(values.shape)}: expected [n, o] and [n]")
+                             f"{tuple(values.shape)}: expected [n, {self.obs_dim}] and [n] "
+                             f"({self.domain}'s observations)")
         return self.agent.infer_z_from_rewards(obs, values)
+
+    @property
+    def obs_dim(self) -> int:
+        """The width o of the observations the run trained on."""
+        return int(self.trainer.dataset.observations.shape[1])
+
+    @property
+    def z_dim(self) -> int:
+        """The width d of this run's z."""
+        return int(self.agent.z_dim)
+
+    def _check_act(self, batch: torch.Tensor, z: torch.Tensor) -> None:
+        if batch.ndim != 2 or batch.shape[1] != self.obs_dim:
+            raise ValueError(f"obs {tuple(batch.shape)}: expected [{self.obs_dim}] or "
+                             f"[E, {self.obs_dim}] ({self.domain}'s observations)")
+        if z.ndim != 1 or z.shape[0] != self.z_dim:
+            raise ValueError(f"z {tuple(z.shape)}: expected [{self.z_dim}], as infer_z returns "
+                             f"it for this run")
 
     def act(self, obs: Any, z: torch.Tensor) -> np.ndarray:
         """The policy's action for ``obs`` [o] (or a batch [E, o]) and z [d]: [a] (or [E, a])."""
         batch = self._tensor(obs)
         single = batch.ndim == 1
         batch = batch.reshape(1, -1) if single else batch
-        actions = self.agent.act(batch, z.to(self.device).expand(batch.shape[0], -1))
+        z = torch.as_tensor(z, dtype=torch.float32, device=self.device)
+        self._check_act(batch, z)
+        actions = self.agent.act(batch, z.expand(batch.shape[0], -1))
         out = actions.cpu().numpy()
         return out[0] if single else out
 

@@ -50,6 +50,7 @@ from zsrl_bench.training.config import (
     EvalConfig,
     TrainConfig,
     check_device,
+    check_threads,
     check_train_config,
     default_run_dir,
     regime,
@@ -470,16 +471,33 @@ def saved_train_config(run_dir: str | os.PathLike) -> TrainConfig:
     return train_cfg
 
 
+def _check_trained_tasks(cfg: EvalConfig, algorithm: str, trained: list[str]) -> None:
+    """A single-task reference acts only for the tasks it trained; a user's reward needs z."""
+    if cfg.reward:
+        raise UserError(f"reward={cfg.reward}: {algorithm} is a single-task reference; it acts "
+                        f"for the tasks it trained ({', '.join(trained)}) and infers no z from a "
+                        f"reward; evaluate a zero-shot method's run instead")
+    unknown = [task for task in cfg.tasks or [] if task not in trained]
+    if unknown:
+        raise UserError(f"tasks={unknown}: {algorithm} at {cfg.run_dir} trained a learner for "
+                        f"{', '.join(trained)} only; pass a subset of those (tasks=[...])")
+
+
 def run_eval(cfg: EvalConfig) -> None:
     """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
     check_counts(cfg, ("eval_episodes", "eval_workers"))
+    check_threads(cfg, ("eval_workers",))
     check_device(cfg.device)
     record = RunRecord(cfg.run_dir)
     train_cfg = saved_train_config(cfg.run_dir)
     for key in ("eval_episodes", "device", "data_root"):
         if getattr(cfg, key) is not None:
             setattr(train_cfg, key, getattr(cfg, key))
-    if cfg.tasks:
+    trained = list(train_cfg.tasks) or get_domain(train_cfg.domain).tasks_for(train_cfg.dataset)
+    per_task = registry.get(train_cfg.algorithm).agent_cls.per_task
+    if per_task:  # its checkpoint holds one learner per trained task: build with all of them
+        _check_trained_tasks(cfg, train_cfg.algorithm, trained)
+    elif cfg.tasks:
         train_cfg.tasks = cfg.tasks
     reward = load_reward(cfg.reward) if cfg.reward else None
     if reward is not None:
@@ -488,13 +506,22 @@ def run_eval(cfg: EvalConfig) -> None:
     trainer = Trainer(train_cfg)
     trainer.setup()
     step = trainer._load_checkpoint()
+    # outputs keyed by what distinguishes them: the reward's file, a task set of its own
+    folder = record.path / "reeval"
+    videos = record.path / "videos"
     if reward is None:
         z_by_task = trainer.infer_z(step)
-        label, out = None, record.path / "reeval" / f"step_{step}.csv"
+        if per_task and cfg.tasks:
+            z_by_task = {task: z_by_task[task] for task in cfg.tasks}
+        label = None
+        if list(z_by_task) != trained:
+            key = "tasks-" + "+".join(z_by_task)
+            folder, videos = folder / key, videos / key
     else:
         z_by_task = {trainer.tasks[0]: trainer.infer_z_from_reward(reward)}
         label = reward.label
-        out = record.path / "reeval" / f"reward_{label}" / f"step_{step}.csv"
+        folder, videos = folder / f"reward_{reward.key}", videos / f"reward_{reward.key}"
+    out = folder / f"step_{step}.csv"
     envs = trainer.make_eval_envs(list(z_by_task), train_cfg.eval_episodes, cfg.eval_workers)
     results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
                        train_cfg.seed, step, trainer.device,
@@ -512,7 +539,7 @@ def run_eval(cfg: EvalConfig) -> None:
 
         try:
             videos = record_videos(trainer.agent, train_cfg.domain, z_by_task, train_cfg.seed,
-                                   step, trainer.device, record.path / "videos" / f"step_{step}",
+                                   step, trainer.device, videos / f"step_{step}",
                                    goal_by_task=None if reward else trainer.goals or None,
                                    reward_of=trainer.reward_of,
                                    scale_actions=not train_cfg.replicate_unscaled_actions)
