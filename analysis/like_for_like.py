@@ -25,7 +25,6 @@ import pandas as pd
 
 from analysis.scores import WHOLE
 from analysis.store import POOL_KEY, base_method
-from zsrl_bench.core.errors import UserError
 from zsrl_bench.records.runs import reward_set_rule, with_legacy_values
 
 ZERO_SHOT_RL_CODE = ("sf_lap", "fb", "vcfb", "mcfb", "breeze")  # the references' quirks apply
@@ -58,19 +57,9 @@ def cell_settings(runs: pd.DataFrame, configs: Mapping[str, Mapping[str, Any]]) 
                      "replicate_stale_reward_set": bool(train.get("replicate_stale_reward_set")),
                      "batch_size": algorithm.get("batch_size"),
                      "max_episodes": train.get("max_episodes"),
-                     "reward_set": reward_set_rule(train, _redraws(str(row.method)))}
+                     "reward_set": reward_set_rule(train, bool(getattr(row, "reward_set_redraw",
+                                                                       False)))}
     return pd.DataFrame(list(rows.values()), columns=[*POOL_KEY, *SETTING_COLUMNS])
-
-
-def _redraws(method: str) -> bool:
-    """The method's reference rule for its reward-inference draws (``REDRAW_REWARD_SET``);
-    False for a method this checkout does not register."""
-    from zsrl_bench.agents import registry  # noqa: PLC0415 (method code only when asked)
-
-    try:
-        return bool(registry.get(base_method(method)).config_cls.REDRAW_REWARD_SET)
-    except UserError:
-        return False
 
 
 def gaps(method: str, domain: str, task: str, setting: Mapping[str, Any]) -> list[str]:

@@ -140,7 +140,11 @@ def _run_row(path: Path, runs_root: Path, meta: dict[str, Any], train: dict[str,
             "seed": int(pick("seed", "seed")), "source": str(pick("source", "source")),
             "status": str(meta.get("status", "unknown")), "step": int(meta.get("step") or 0),
             "steps": None if steps is None else int(steps), "error": meta.get("error"),
-            "protocol": meta.get("protocol"), "path": str(path)}
+            "protocol": meta.get("protocol"),
+            # whether each evaluation drew its own reward set (the trainer records the rule it
+            # resolved; records from before it did drew once per run)
+            "reward_set_redraw": bool(meta.get("reward_set_redraw", False)),
+            "path": str(path)}
 
 
 def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = None,
@@ -161,7 +165,8 @@ def read_runs(results_root: str | os.PathLike, grid_filter: GridFilter | None = 
         if keep(row):
             rows.append(row)
             configs[row["run"]] = config
-    columns = ["run", *RUN_KEY, "source", "status", "step", "steps", "error", "protocol", "path"]
+    columns = ["run", *RUN_KEY, "source", "status", "step", "steps", "error", "protocol",
+               "reward_set_redraw", "path"]
     runs = pd.DataFrame(rows, columns=columns)
     for name in RUN_CATEGORIES:
         runs[name] = pd.Categorical(runs[name].astype(str))

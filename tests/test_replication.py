@@ -3,6 +3,7 @@ drawn from the run's seed unless a fixed draw is asked for; old run records read
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -213,7 +214,7 @@ def test_hilp_redraws_its_reward_set_at_every_evaluation(collected_root: Path,
         assert torch.equal(first, second), values
     first, second, _ = draws(algorithm="fb", reward_set_redraw=True)
     assert not torch.equal(first, second)
-    assert reward_set_rule({"algorithm": "hilp"}, method_redraws=True) == "fixed seed 0"
-    assert reward_set_rule({"algorithm": "hilp", "reward_set_seed": None,
-                            "reward_set_redraw": None}, method_redraws=True) \
-        == "run seed, per evaluation"
+    assert reward_set_rule({"reward_set_seed": None}, redrawn=True) == "run seed, per evaluation"
+    trainer = Trainer(_config(collected_root, tmp_path / "hilp", algorithm="hilp"))
+    trainer.run()
+    assert json.loads((tmp_path / "hilp" / "meta.json").read_text())["reward_set_redraw"]

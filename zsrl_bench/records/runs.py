@@ -196,15 +196,13 @@ def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
     return {**{k: v for k, v in legacy.items() if k not in train}, **train}
 
 
-def reward_set_rule(train: dict[str, Any], method_redraws: bool = False) -> str:
+def reward_set_rule(train: dict[str, Any], redrawn: bool = False) -> str:
     """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``, with
-    ``, per evaluation`` when it was drawn anew at each (``method_redraws``: the method's
-    reference rule, which ``reward_set_redraw: null`` follows)."""
-    train = with_legacy_values(train)
-    seed = train.get("reward_set_seed")
+    ``, per evaluation`` when each evaluation drew its own (``redrawn``: the rule the trainer
+    resolved, meta.json ``reward_set_redraw``)."""
+    seed = with_legacy_values(train).get("reward_set_seed")
     rule = "run seed" if seed is None else f"fixed seed {seed}"
-    redraw = train.get("reward_set_redraw")
-    return rule + (", per evaluation" if (method_redraws if redraw is None else redraw) else "")
+    return rule + (", per evaluation" if redrawn else "")
 
 
 def method_label(algorithm: str, variant: str | None) -> str:

@@ -314,6 +314,7 @@ class Trainer:
                                   dataset_path=str(self.dataset_path),
                                   dataset_size=self.dataset.describe(), preset=cfg.preset,
                                   variant=cfg.variant, error=None,
+                                  reward_set_redraw=self.redraws_reward_set,
                                   started=record.read_meta().get("started", now()),
                                   resumed_at=start or None)
         if cfg.preset:
