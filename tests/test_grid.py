@@ -321,8 +321,10 @@ train:
 """
 
 
-def write_truth_grid(path: Path, steps: int = 4, domain: str = "walker") -> Path:
-    path.write_text(TRUTH_GRID.format(steps=steps, domain=domain))
+def write_truth_grid(path: Path, steps: int = 4, domain: str = "walker",
+                     reward_set_size: int = 100) -> Path:
+    text = TRUTH_GRID.format(steps=steps, domain=domain)
+    path.write_text(text.replace("reward_set_size: 100", f"reward_set_size: {reward_set_size}"))
     return path
 
 
@@ -403,15 +405,16 @@ def test_status_and_report_read_records_without_torch(tmp_path: Path, data_root:
 
 def test_a_cell_that_fails_at_start_up_is_recorded_failed(tmp_path: Path, data_root: Path,
                                                           capsys: pytest.CaptureFixture) -> None:
-    # a task the domain does not have: known only once the run builds its domain
-    grid = write_truth_grid(tmp_path / "truth.yaml", domain="jaco")
+    # more reward samples than the dataset holds: known only once the run loads its data (a
+    # task the domain lacks is refused before any cell starts: tests/test_hostile_sweeps.py)
+    grid = write_truth_grid(tmp_path / "truth.yaml", reward_set_size=100_000_000)
     roots = [f"results_root={tmp_path / 'results'}", f"data_root={data_root}"]
     assert cli.main(["grid", f"grid={grid}", "workers=1", *roots]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "1 cell(s) failed (1 failed on their input" in err and "each error says" in err
     assert cli.main(["status", f"grid={grid}", roots[0]]) == 0
     row = capsys.readouterr().out.splitlines()[1]
-    assert "failed" in row and "unknown task 'stand' for domain jaco" in row
+    assert "failed" in row and "exceeds the dataset's" in row
     meta = json.loads(next((tmp_path / "results" / "runs").rglob("meta.json")).read_text())
     assert meta["status"] == "failed" and meta["exit_code"] == 2
 

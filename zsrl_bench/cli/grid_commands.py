@@ -14,12 +14,14 @@ from zsrl_bench.launch.launcher import (
     LaunchOptions,
     check_cell_options,
     check_launch_options,
+    check_methods,
+    dry_run_interrupts,
     gpu_slots,
     launch_cells,
     memory_note,
 )
 from zsrl_bench.launch.runner import cell_state
-from zsrl_bench.records.runs import set_aside_records
+from zsrl_bench.records.runs import PROTOCOL_VERSION, set_aside_records
 
 
 def _say(message: str) -> None:
@@ -52,40 +54,64 @@ def _grid_cells(cfg: Any) -> tuple[GridSpec, list[Cell], list[str]]:
 
 def run_grid(cfg: GridConfig) -> None:
     check_launch_options(cfg)
-    spec, all_cells, missing = _grid_cells(cfg)
-    check_cell_options(all_cells, missing)
+    spec = load_grid(cfg.grid, slurm=cfg.slurm)
+    all_cells = cells(spec, cfg.results_root, cfg.data_root)  # the file's own errors first
+    skipped = check_methods(spec)  # a typo is refused; declared, unregistered ones skipped
+    check_cell_options(all_cells, skipped)
     if cfg.dry_run:
-        for cell in all_cells:  # the run folder as a shell comment: the line still runs as is
-            print(f"{cell.command()}  # {cell.run_dir}")
-        if cfg.launcher == "local":
-            known = [c for c in all_cells if c.method not in missing]
-            _say(memory_note(known, cfg))
-            slots = gpu_slots(known, cfg)
-            if slots:
-                _say(slots)
-        if missing:
-            _say(f"note: not registered yet (their cells would be skipped): {', '.join(missing)}")
+        with dry_run_interrupts():
+            _print_dry_run(cfg, all_cells, skipped)
+        _protocol_note(spec)
         return
-    if missing:
-        _say(f"skipping {sum(c.method in missing for c in all_cells)} cell(s) of methods not "
-             f"registered yet: {', '.join(missing)}")
-    runnable = [c for c in all_cells if c.method not in missing]
+    if skipped:
+        _say(f"skipping {sum(c.method in skipped for c in all_cells)} cell(s) of methods not "
+             f"registered yet: {', '.join(skipped)}")
+    runnable = [c for c in all_cells if c.method not in skipped]
     if spec.source == "local" and spec.collect.episodes > 0:
-        from zsrl_bench.data.collect import collect  # dm_control and torch: only when collecting
-
-        root = data_root(cfg.data_root)
-        for domain in spec.domains:
-            for dataset in spec.datasets:
-                _say(f"dataset local/{domain}/{dataset}: ensuring {spec.collect.episodes} episodes"
-                     + (f" (policy {dataset}, preset {spec.collect.preset})"
-                        if dataset != "random" else ""))
-                collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed,
-                        preset=spec.collect.preset if dataset != "random" else None,
-                        report=lambda r, name=f"{domain}/{dataset}": _say(
-                            f"collect {name}: episode {r.done}/{r.total} "
-                            f"({r.steps_per_second:,.0f} env steps/s)"))
+        _collect(spec, cfg.data_root)
     launch_cells(spec, runnable, cfg, cfg.results_root,
                  f"`zsrl status grid={cfg.grid}` shows each error", _say)
+    _protocol_note(spec)
+
+
+def _protocol_note(spec: GridSpec) -> None:
+    """A grid that states no protocol ran under this harness's: say so (after the work, so a
+    refusal stays its one line)."""
+    if spec.protocol is None:
+        _say(f"note: grid {spec.name} states no protocol: its cells ran under evaluation "
+             f"protocol {PROTOCOL_VERSION} (CHANGELOG.md); add `protocol: {PROTOCOL_VERSION}` to "
+             f"the file to say so")
+
+
+def _print_dry_run(cfg: GridConfig, all_cells: list[Cell], skipped: list[str]) -> None:
+    """Each cell's command with its run folder, then the memory estimate on stderr."""
+    for cell in all_cells:  # the run folder as a shell comment: the line still runs as is
+        print(f"{cell.command()}  # {cell.run_dir}")
+    if cfg.launcher == "local":
+        known = [c for c in all_cells if c.method not in skipped]
+        _say(memory_note(known, cfg))
+        slots = gpu_slots(known, cfg)
+        if slots:
+            _say(slots)
+    if skipped:
+        _say(f"note: not registered yet (their cells would be skipped): {', '.join(skipped)}")
+
+
+def _collect(spec: GridSpec, data_root_arg: str | None) -> None:
+    """Make the local datasets of a ``source: local`` grid's ``collect:`` block."""
+    from zsrl_bench.data.collect import collect  # dm_control and torch: only when collecting
+
+    root = data_root(data_root_arg)
+    for domain in spec.domains:
+        for dataset in spec.datasets:
+            _say(f"dataset local/{domain}/{dataset}: ensuring {spec.collect.episodes} episodes"
+                 + (f" (policy {dataset}, preset {spec.collect.preset})"
+                    if dataset != "random" else ""))
+            collect(domain, dataset, spec.collect.episodes, root, spec.collect.seed,
+                    preset=spec.collect.preset if dataset != "random" else None,
+                    report=lambda r, name=f"{domain}/{dataset}": _say(
+                        f"collect {name}: episode {r.done}/{r.total} "
+                        f"({r.steps_per_second:,.0f} env steps/s)"))
 
 
 @dataclass

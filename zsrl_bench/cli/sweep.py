@@ -10,11 +10,13 @@ methods x domains x datasets x seeds can be saved as a grid file (``save_grid=pa
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import re
 from pathlib import Path
 from typing import Any
 
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
 
 from zsrl_bench.cli.compose import Sweep, compose, expand_sweep
@@ -33,9 +35,11 @@ from zsrl_bench.launch.grid import (
 from zsrl_bench.launch.launcher import (
     check_cell_options,
     check_launch_options,
+    dry_run_interrupts,
     launch_cells,
     memory_note,
 )
+from zsrl_bench.records.runs import PROTOCOL_VERSION
 from zsrl_bench.training.config import LOCATION_FIELDS, TrainConfig, default_run_dir
 
 # keys the default run directory names: sweeping them needs no extra folder level
@@ -49,13 +53,116 @@ def _key(swept_key: str) -> str:
 
 def sweep_commands(args: list[str]) -> tuple[Sweep, list[TrainCommand]]:
     """The expanded sweep and every job's composed ``zsrl train`` config."""
-    schema = SCHEMAS["train"]
-    sweep = expand_sweep(schema, args)
+    sweep = expand(args)
+    return sweep, compose_jobs(sweep)
+
+
+def expand(args: list[str]) -> Sweep:
+    """The sweep's jobs; a launch option (``launcher=``, ``workers=``, ...) may not be swept."""
+    sweep = expand_sweep(SCHEMAS["train"], args)
     launch_swept = sorted(k for k in map(_key, sweep.swept) if k.split(".")[0] in SWEEP_FIELDS)
     if launch_swept:
         raise ConfigError(f"{launch_swept[0]} is how the sweep runs, not a swept option: give it "
                           f"one value")
-    return sweep, [compose(schema, job).config for job in sweep.jobs]
+    return sweep
+
+
+# what the `agent` layer is computed from (cli/schemas.py, _agent_layer: the method's defaults
+# for its algorithm, domain, dataset, regime and preset): a value of these composes anew
+LAYER_INPUTS = frozenset({"algorithm", "domain", "dataset", "subsample", "preset"})
+
+
+def compose_jobs(sweep: Sweep, first: TrainCommand | None = None) -> list[TrainCommand]:
+    """Every job's composed config, as ``compose`` gives it, in job order.
+
+    A full Hydra composition takes about 0.1 s, so a 10,000-cell sweep would take minutes: jobs
+    that differ only in plain swept fields (``seed``, ``steps``, ... but not the method's layer
+    or what it is computed from) share one composition, and each takes its own typed values of
+    those fields. A job whose value does not type (``seed=x``) composes on its own, so that its
+    error reads as ``zsrl train``'s. ``first``: the first job's composition, when made already.
+    """
+    schema = SCHEMAS["train"]
+    fast = _fast_keys(sweep)
+    typer = _FieldTyper()
+    bases: dict[tuple[str, ...], TrainCommand] = {}
+    out = []
+    for index, job in enumerate(sweep.jobs):
+        shared = tuple(o for o in job if o.split("=", 1)[0] not in fast)
+        own = {o.split("=", 1)[0]: o for o in job if o.split("=", 1)[0] in fast}
+        values = {key: typer.value(override) for key, override in own.items()}
+        if shared not in bases or any(v is _UNTYPED for v in values.values()):
+            cmd = first if index == 0 and first is not None else compose(schema, job).config
+            bases.setdefault(shared, cmd)
+            out.append(cmd)
+            continue
+        out.append(_with_values(bases[shared], values))
+    return out
+
+
+def _fast_keys(sweep: Sweep) -> frozenset[str]:
+    """Swept keys a job can set on a composition of another: plain top-level fields (no ``+``,
+    ``~`` or dots, no config group, not the layer or its inputs, not a dict or dataclass
+    field), and no interpolation anywhere (``agent.z_dim='${seed}'`` follows the seed)."""
+    schema = SCHEMAS["train"]
+    if any("${" in o for o in sweep.jobs[0]) or any(
+            "${" in v for values in sweep.swept.values() for v in values):
+        return frozenset()
+    plain = {f.name for f in dataclasses.fields(schema.config_cls)
+             if f.name not in _CONTAINER_FIELDS}
+    excluded = LAYER_INPUTS | set(schema.groups) | set(schema.layer_keys)
+    roots = [_key(o.split("=", 1)[0]).split(".")[0] for o in sweep.jobs[0]]
+    # ``seed=0,1 ++seed=5``: the later override wins, which only a composition knows
+    return frozenset(k for k in sweep.swept
+                     if k in plain and k not in excluded and roots.count(k) == 1)
+
+
+_DEFAULT = TrainCommand()
+# fields that merge key by key (a dict, a dataclass): a value does not simply replace another
+_CONTAINER_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainCommand)
+                              if isinstance(getattr(_DEFAULT, f.name), dict)
+                              or dataclasses.is_dataclass(getattr(_DEFAULT, f.name)))
+_UNTYPED = object()  # a value that does not type: the job composes on its own
+
+
+class _FieldTyper:
+    """A swept field's value as a composition types it: Hydra's parse of the override, set on
+    the structured config as Hydra sets an override (``OmegaConf.update``), read back."""
+
+    def __init__(self) -> None:
+        self.parser = OverridesParser.create()
+        self.node = OmegaConf.structured(TrainCommand)
+        self.cache: dict[str, Any] = {}
+
+    def value(self, override: str) -> Any:
+        if override not in self.cache:
+            self.cache[override] = self._typed(override)
+        return self.cache[override]
+
+    def _typed(self, override: str) -> Any:
+        try:
+            parsed = self.parser.parse_override(override)
+            key = parsed.key_or_group
+            OmegaConf.update(self.node, key, parsed.value(), merge=True)
+            value = self.node[key]
+        except Exception:  # noqa: BLE001 - composing it alone says what is wrong
+            return _UNTYPED
+        return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) \
+            else value
+
+
+def _with_values(base: TrainCommand, values: dict[str, Any]) -> TrainCommand:
+    """``base`` with ``values`` set; its lists, dicts and dataclasses are copied, as each
+    composition makes its own, so that no two jobs share one."""
+    copies = {name: getattr(base, name) for name in _MUTABLE_FIELDS}
+    copies.update(values)  # a typed list value is cached: one per distinct override
+    return dataclasses.replace(base, **{k: copy.deepcopy(v) if isinstance(v, (list, dict))
+                                        or dataclasses.is_dataclass(v) else v
+                                        for k, v in copies.items()})
+
+
+_MUTABLE_FIELDS = tuple(f.name for f in dataclasses.fields(TrainCommand)
+                        if isinstance(getattr(_DEFAULT, f.name), (list, dict))
+                        or dataclasses.is_dataclass(getattr(_DEFAULT, f.name)))
 
 
 def variant_name(swept: dict[str, list[str]], job: list[str]) -> str:
@@ -179,7 +286,8 @@ def sweep_grid(name: str, sweep_cells_: list[Cell], slurm: Any) -> GridSpec:
                           "it gives runs their own folders (run_dir=, or an option swept on its "
                           "own); sweep only algorithm, domain, dataset and seed to save it")
     train, by_domain, by_method, rules = factor_options(sweep_cells_)
-    spec = GridSpec(name=name, methods=_unique([c.algorithm for c in configs]),
+    spec = GridSpec(name=name, protocol=PROTOCOL_VERSION,
+                    methods=_unique([c.algorithm for c in configs]),
                     domains=_unique([c.domain for c in configs]),
                     datasets=_unique([c.dataset for c in configs]),
                     seeds=_unique([c.seed for c in configs]), source=configs[0].source,
@@ -236,28 +344,28 @@ def save_grid(path: Path, text: str) -> None:
 
 
 def run_sweep(args: list[str], say: Any) -> None:
-    """``zsrl train -m ...``: expand, then launch (or print with ``dry_run=true``)."""
-    sweep, commands = sweep_commands(args)
+    """``zsrl train -m ...``: expand, check every cell, then launch (or print with
+    ``dry_run=true``)."""
+    sweep = expand(args)
+    first = compose(SCHEMAS["train"], sweep.jobs[0]).config  # dry_run= is one value for all
+    if first.dry_run:
+        with dry_run_interrupts():  # a stopped dry run has nothing to resume
+            _run_sweep(sweep, first, say)
+    else:
+        _run_sweep(sweep, first, say)
+
+
+def _run_sweep(sweep: Sweep, first: TrainCommand, say: Any) -> None:
+    """Compose every job, check every cell as ``zsrl train`` would, then print or launch."""
+    commands = compose_jobs(sweep, first)
     options = commands[0]
     check_launch_options(options)
     all_cells = sweep_cells(sweep, commands)
-    check_cell_options(all_cells)
+    check_cell_options(all_cells)  # every check of `zsrl train`, before anything runs
     name = Path(options.save_grid).stem if options.save_grid else "sweep"
     spec = GridSpec(name=name, slurm=options.slurm)
     if options.save_grid:
-        path = Path(options.save_grid)
-        if path.suffix not in (".yaml", ".yml"):
-            raise ConfigError(f"save_grid={path}: give a path ending in .yaml")
-        spec = sweep_grid(name, all_cells, options.slurm)
-        text = grid_text(spec)
-        check_grid_target(path, text, options.overwrite)
-        if options.dry_run:
-            print(f"# dry run: grid file {path} not written; it would hold:")
-            print(text, end="")
-        else:
-            save_grid(path, text)
-            say(f"grid file {path}: `zsrl status grid={path}` and `zsrl report grid={path}` "
-                f"read it")
+        spec = _grid_file(name, all_cells, options, say)
     if options.dry_run:
         for cell in all_cells:
             print(cell.command())
@@ -268,6 +376,23 @@ def run_sweep(args: list[str], say: Any) -> None:
     hint = (f"`zsrl status grid={options.save_grid}` shows each error" if options.save_grid
             else "each cell's train.log (in its run directory) has the error")
     launch_cells(spec, all_cells, options, options.results_root, hint, say, kind="sweep")
+
+
+def _grid_file(name: str, all_cells: list[Cell], options: TrainCommand, say: Any) -> GridSpec:
+    """save_grid=: the sweep's grid, written (or, in a dry run, printed)."""
+    path = Path(options.save_grid)
+    if path.suffix not in (".yaml", ".yml"):
+        raise ConfigError(f"save_grid={path}: give a path ending in .yaml")
+    spec = sweep_grid(name, all_cells, options.slurm)
+    text = grid_text(spec)
+    check_grid_target(path, text, options.overwrite)
+    if options.dry_run:
+        print(f"# dry run: grid file {path} not written; it would hold:")
+        print(text, end="")
+    else:
+        save_grid(path, text)
+        say(f"grid file {path}: `zsrl status grid={path}` and `zsrl report grid={path}` read it")
+    return spec
 
 
 def show_sweep(args: list[str], say: Any) -> None:

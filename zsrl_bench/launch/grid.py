@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 import re
 import shlex
 from dataclasses import dataclass, field, fields
@@ -186,6 +187,9 @@ def grid_path(name: str) -> Path:
     return path
 
 
+_GRID_NAME = re.compile(r"[A-Za-z0-9][\w.\-]*")
+
+
 def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
     """Read and validate a grid file; ``slurm`` replaces some of its Slurm settings."""
     path = grid_path(name)
@@ -198,6 +202,10 @@ def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
                           f"datasets:, seeds:, ...), not a {type(contents).__name__}")
     spec = build(GridSpec, contents, {"slurm": dict(slurm or {})}, context=str(path))
     spec.name = spec.name or path.stem
+    if not _GRID_NAME.fullmatch(str(spec.name)):  # it names <results_root>/reports/<name>
+        raise ConfigError(f"{path}: name {spec.name!r} names the report folder "
+                          f"<results_root>/reports/<name>; use letters, digits, '_', '-' and "
+                          f"'.', starting with a letter or digit (no '/')")
     for key in ("methods", "domains", "datasets", "seeds"):
         if not getattr(spec, key):
             raise ConfigError(f"{path}: field {key!r} is empty; list at least one")
@@ -252,27 +260,75 @@ def cell_options(spec: GridSpec, method: str, domain: str, dataset: str,
 def cells(spec: GridSpec, results_root: str | None = None, data_root: str | None = None
           ) -> list[Cell]:
     """Every cell of the grid, in method, variant, domain, dataset, seed order; each cell's
-    options are checked as ``zsrl train`` checks them (a dry run refuses what a run would);
-    the option blocks' names were checked when the file was loaded (:func:`load_grid`)."""
+    options are checked as ``zsrl train`` checks them (a dry run refuses what a run would), and
+    no two cells may share a run folder; the option blocks' names were checked when the file
+    was loaded (:func:`load_grid`)."""
     variants: list[str | None] = list(spec.variants) or [None]
-    out = []
+    out, names = [], []
     for method, variant, domain, dataset in itertools.product(spec.methods, variants,
                                                               spec.domains, spec.datasets):
-        typed = _cell_config(spec, method, domain, dataset, variant)
+        name = _cell_name(method, domain, dataset, variant)
+        where = f"grid {spec.name}, {name}"
+        typed = _cell_config(spec, method, domain, dataset, variant, where)
         for seed in spec.seeds:
             cfg = dataclasses.replace(typed, seed=seed)
             cfg.results_root = results_root or cfg.results_root
             cfg.data_root = data_root or cfg.data_root
+            _check(cfg, where)  # per seed: `seeds: [-1]` is as wrong as `zsrl train seed=-1`
             out.append(Cell(method, domain, dataset, seed, cfg))
+            names.append(f"{name} seed {seed}")
+    check_distinct_folders(spec.name, out, names)
     return out
 
 
-def _cell_config(spec: GridSpec, method: str, domain: str, dataset: str, variant: str | None
-                 ) -> TrainConfig:
-    """One (method, variant, domain, dataset)'s options, typed and validated as `zsrl train`
-    parses them (seed and locations are set per cell)."""
-    where = f"grid {spec.name}, {method} {domain}/{dataset}" + (
-        f" variant {variant}" if variant else "")
+def _cell_name(method: str, domain: str, dataset: str, variant: str | None) -> str:
+    """How errors name a (method, variant, domain, dataset): in the grid file's words (the
+    variant's key, which a ``variant: null`` variant's cells do not carry in their config)."""
+    return f"{method} {domain}/{dataset}" + (f" variant {variant}" if variant else "")
+
+
+def _check(cfg: TrainConfig, where: str) -> None:
+    """``zsrl train``'s option checks, the error prefixed with the cell it concerns."""
+    try:
+        check_train_config(cfg)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def check_distinct_folders(name: str, cells_: list[Cell], names: list[str]) -> None:
+    """No two cells share a run folder: the second would find the first's record (a finished
+    run refused as another config, or its meta.json rewritten as failed). ``names[i]`` says
+    which cell ``cells_[i]`` is in the grid file's words (two ``variant: null`` cells have the
+    same label)."""
+    seen: dict[str, tuple[Cell, str]] = {}
+    for cell, label in zip(cells_, names, strict=True):
+        folder = os.path.abspath(cell.run_dir)  # ./runs/x and runs/x are one folder
+        if folder in seen:
+            first, first_label = seen[folder]
+            raise ConfigError(f"grid {name}: cells {first_label!r} and {label!r} share the run "
+                              f"folder {folder}; {_apart(first, cell, first_label == label)}")
+        seen[folder] = (cell, label)
+
+
+def _apart(first: Cell, second: Cell, same_name: bool) -> str:
+    """What gives two cells that share a folder their own ones (``same_name``: the grid names
+    them alike, so a seed is listed twice)."""
+    if first.config.run_dir and second.config.run_dir:
+        return ("drop run_dir from the grid's options: each cell then gets its own folder "
+                "under results_root")
+    if same_name:
+        return f"list seed {first.seed} once in seeds:"
+    if (first.method, first.domain, first.dataset, first.seed) == (
+            second.method, second.domain, second.dataset, second.seed):
+        return ("give the variants distinct variant: names (at most one may be null: the plain "
+                "folders)")
+    return "give each cell its own run_dir, or leave run_dir unset"
+
+
+def _cell_config(spec: GridSpec, method: str, domain: str, dataset: str, variant: str | None,
+                 where: str) -> TrainConfig:
+    """One (method, variant, domain, dataset)'s options, typed as `zsrl train` parses them
+    (seed and locations are set, and the whole is checked, per cell)."""
     base = cell_options(spec, method, domain, dataset, variant)
     unknown = sorted(set(base) - set(fields_of(TrainConfig)))
     if unknown:
@@ -282,14 +338,9 @@ def _cell_config(spec: GridSpec, method: str, domain: str, dataset: str, variant
     if owned:
         raise ConfigError(f"grid {spec.name}: train option(s) {owned} are the grid's own fields "
                           f"({GRID_OWNED[owned[0]]}); set them there, not in train:")
-    typed = build(TrainConfig, {**base, "algorithm": method, "domain": domain,
-                                "dataset": dataset, "source": spec.source,
-                                "subsample": spec.subsample}, context=where)
-    try:
-        check_train_config(typed)
-    except ConfigError as err:
-        raise ConfigError(f"{where}: {err}") from None
-    return typed
+    return build(TrainConfig, {**base, "algorithm": method, "domain": domain,
+                               "dataset": dataset, "source": spec.source,
+                               "subsample": spec.subsample}, context=where)
 
 
 def fields_of(cls: type) -> list[str]:
@@ -297,7 +348,8 @@ def fields_of(cls: type) -> list[str]:
 
 
 def unregistered(spec: GridSpec) -> list[str]:
-    """Methods of the grid that no plug-in declares (their cells are skipped); read from the
+    """Methods of the grid that no plug-in declares (``zsrl status`` shows their cells as
+    unregistered; ``zsrl grid`` refuses them: ``launch.launcher.check_methods``); read from the
     plug-ins' source, so no torch (``agents/plugins.py``; the registry checks it matches)."""
     known = set(declared_names())
     return [m for m in spec.methods if m not in known]

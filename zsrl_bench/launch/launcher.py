@@ -5,10 +5,14 @@ workers or a submitit job array). The CLI's ``zsrl grid`` and ``zsrl train -m`` 
 from __future__ import annotations
 
 import os
+import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
+from zsrl_bench.agents.plugins import declared_names
+from zsrl_bench.core import signals
 from zsrl_bench.core.config import check_counts, option
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import results_root
@@ -21,6 +25,8 @@ from zsrl_bench.launch.runner import (
     launch_slurm,
     visible_gpus,
 )
+from zsrl_bench.records.runs import check_run_folder
+from zsrl_bench.training.config import check_train_config
 
 
 @dataclass
@@ -38,6 +44,23 @@ class LaunchOptions:
                                      "(record moved aside) | keep")
     progress_every: float = option(30.0, "seconds between progress lines of running cells (in "
                                          "place on a terminal); 0: none")
+
+
+# what a stopped dry run says instead of "rerun the same command to resume"
+DRY_RUN_STOPPED = "a dry run writes nothing, so there is nothing to resume; rerun it to print " \
+                  "every cell"
+
+
+@contextmanager
+def dry_run_interrupts() -> Iterator[None]:
+    """Ctrl-C or SIGTERM within a dry run: the CLI's line says nothing was written (its usual
+    advice, that a rerun resumes, is for runs)."""
+    try:
+        yield
+    except signals.Interrupted as err:
+        raise signals.Interrupted(err.signum, DRY_RUN_STOPPED) from None
+    except KeyboardInterrupt:  # outside the CLI's handlers: a plain Ctrl-C
+        raise signals.Interrupted(signal.SIGINT, DRY_RUN_STOPPED) from None
 
 
 def default_workers(cells: list[Cell], cells_per_gpu: int = 1) -> int:
@@ -129,21 +152,49 @@ def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
         launch_slurm(spec, runnable, results_root(results_root_arg), say, options.cells_per_gpu)
 
 
-def check_cell_options(cells: list[Cell], missing: list[str] = ()) -> None:
-    """Each cell's method options as its run will build them (unknown ``agent:`` keys, values
-    out of range), before a dry run prints or a launch starts anything: one line naming the
-    cell and the option."""
+def check_cell_options(cells: list[Cell], missing: Sequence[str] = ()) -> None:
+    """Every check ``zsrl train`` runs before it trains, on every cell, before a dry run prints
+    or a launch starts anything (a cell refused at start-up would record its refusal in its run
+    folder): the train options (``check_train_config``), explicit tasks of the domain, the
+    method's options as its run will build them (unknown ``agent:`` keys, values out of range)
+    and the run folder (empty, new or a run record). One line naming the cell and the option;
+    the cells of ``missing`` methods (declared, not registered: skipped) get the first check
+    only."""
     from zsrl_bench.agents import registry  # the plug-ins import torch
+    from zsrl_bench.envs import check_tasks  # the simulators: known tasks per domain
 
-    seen = set()
+    methods, tasks = set(), set()
     for cell in cells:
         c = cell.config
-        key = (c.algorithm, c.domain, c.dataset, cell.regime, c.preset, repr(c.agent))
-        if c.algorithm in missing or key in seen:
-            continue
-        seen.add(key)
+        # the same method options and tasks recur in every seed: resolve each once
+        method_key = (c.algorithm, c.domain, c.dataset, cell.regime, c.preset, repr(c.agent))
+        task_key = (c.domain, tuple(c.tasks))
         try:
-            registry.method_config(c.algorithm, c.domain, c.dataset, cell.regime, c.preset,
-                                   c.agent)
+            check_train_config(c)
+            if c.algorithm in missing:
+                continue
+            check_run_folder(cell.run_dir)
+            if task_key not in tasks:
+                check_tasks(c.domain, c.tasks)
+                tasks.add(task_key)
+            if method_key not in methods:
+                registry.method_config(c.algorithm, c.domain, c.dataset, cell.regime, c.preset,
+                                       c.agent)
+                methods.add(method_key)
         except UserError as err:
             raise UserError(f"{cell.label()}: {err}") from None
+
+
+def check_methods(spec: GridSpec) -> list[str]:
+    """The grid's methods that a plug-in declares but did not register (their cells are
+    skipped, with a note); a name that no plug-in declares is a typo, refused naming the
+    registered methods."""
+    from zsrl_bench.agents import registry  # the plug-ins import torch
+
+    known = registry.names()
+    declared = declared_names()
+    for method in spec.methods:
+        if method not in known and method not in declared:
+            raise UserError(f"grid {spec.name}: unknown method {method!r} in methods:; known: "
+                            f"{', '.join(known)} (`zsrl algorithms` lists them)")
+    return [m for m in spec.methods if m not in known]
