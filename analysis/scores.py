@@ -7,7 +7,8 @@
     run_best_results per cell and task: mean ± std over seeds at each run's own best step
     learning_curves  per cell and step: seed mean ± std of the domain score
     score_matrices   {method: [runs, tasks]} normalised scores at a protocol's steps (rliable)
-    aggregate_iqm, probability_of_improvement, performance_profiles: rliable with bootstrap CIs
+    aggregate_iqm, probability_of_improvement, performance_profiles: rliable's statistics with
+                     stratified-bootstrap CIs equal to rliable's, all replicates at once
 
 Protocols (BREEZE paper, appendix on evaluation): "best" takes, per cell, the evaluation step
 whose domain score averaged over the cell's seeds is highest (ties: the earliest) - selected by
@@ -20,14 +21,12 @@ ddof=1 (NaN for a single seed).
 from __future__ import annotations
 
 import contextlib
-import warnings
 import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from rliable import library as rly
 from rliable import metrics
 
 from analysis.store import POOL_KEY  # what a table entry pools over seeds
@@ -304,18 +303,17 @@ def reference_normalised(matrices: Matrices, reference: str,
 
 @contextlib.contextmanager
 def _global_seed(seed: int) -> Iterator[None]:
-    """Seed np.random for one rliable call, then restore it.
+    """Seed np.random for one bootstrap, then restore it.
 
-    rliable 1.2.0's StratifiedBootstrap draws its indices with the global ``np.random.choice``;
-    the ``random_state`` argument alone does not fix the CIs (two calls with
-    RandomState(s) differ), so both are set.
+    rliable 1.2.0's StratifiedBootstrap draws its indices with the global ``np.random.choice``
+    (its ``random_state`` argument goes to arch, which draws nothing from it for percentile
+    CIs), so seeding the global RNG is what fixes rliable's CIs; :func:`_bootstrap` draws the
+    same indices from it.
     """
     state = np.random.get_state()
     np.random.seed(seed)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FutureWarning)  # arch: random_state is deprecated
-            yield
+        yield
     finally:
         np.random.set_state(state)
 
@@ -325,13 +323,149 @@ def _key_seed(seed: int, key: str) -> int:
     return (seed * 1_000_003 + zlib.crc32(key.encode())) % 2**32
 
 
-def _interval(scores: np.ndarray | list[np.ndarray], func: Callable[..., np.ndarray], reps: int,
-              seed: int, key: str) -> tuple[np.ndarray, np.ndarray]:
-    with _global_seed(_key_seed(seed, key)):
-        point, interval = rly.get_interval_estimates(
-            {key: scores}, func, reps=reps,
-            random_state=np.random.RandomState(_key_seed(seed, key)))
-    return point[key], interval[key]
+# ---------------------------------------------------------------------------------------------
+# The stratified bootstrap, vectorised: rliable's draws, every replicate at once.
+#
+# rliable 1.2.0 (library.py) + arch 7 (bootstrap/base.py), percentile CIs, per replicate r:
+#   StratifiedBootstrap.update_indices            np.random.choice(runs, (runs, tasks))
+#   StratifiedIndependentBootstrap.update_indices the same for each input in order (x, then y)
+#   then func(resample) once; no other draw anywhere (the point estimate, arch's base value and
+#   the percentile step draw nothing; arch's own generator is never used by these classes).
+# choice(n, size) is legacy randint(0, n, size): bounded integers drawn one element at a time
+# in C order (masked rejection on 32-bit outputs; n = 1 draws nothing), so one call for c
+# replicates, or randint with a per-element bound when inputs' run counts differ, consumes the
+# generator exactly as rliable's c x inputs calls (tests/test_bootstrap.py checks it).
+# ---------------------------------------------------------------------------------------------
+
+CI_SIZE = 0.95  # rliable's confidence_interval_size default
+BOOTSTRAP_CHUNK = 4096  # replicates per block: memory ~ chunk x runs x tasks x 8 bytes x few
+Replicates = Callable[[list[np.ndarray]], np.ndarray]  # [c, runs_i, tasks] indices -> [c, k]
+
+
+def _run_indices(shapes: Sequence[tuple[int, int]], reps: int,
+                 chunk: int = BOOTSTRAP_CHUNK) -> Iterator[list[np.ndarray]]:
+    """rliable's resampling indices from the global np.random, ``chunk`` replicates at a time.
+
+    shapes: [(runs_i, tasks_i)] of the inputs. Yields, per block of c <= chunk replicates, a list
+    of [c, runs_i, tasks_i] run indices (entry [r, i, j]: the run that fills row i of task j in
+    replicate r), drawn in rliable's order: replicate by replicate, input by input.
+    """
+    runs = [n for n, _ in shapes]
+    sizes = [n * t for n, t in shapes]
+    splits = np.cumsum(sizes)[:-1]
+    bounds = np.repeat(runs, sizes)  # [sum sizes]: each element's number of runs
+    for start in range(0, reps, chunk):
+        c = min(chunk, reps - start)
+        if len(set(runs)) == 1:  # one bound: the same call rliable makes, c times longer
+            flat = np.random.choice(runs[0], (c, bounds.size), replace=True)
+        else:  # bounds differ per input: one bound per element, same element order
+            flat = np.random.randint(0, bounds, size=(c, bounds.size))
+        parts = np.split(flat, splits, axis=1)
+        yield [part.reshape(c, n, t) for part, (n, t) in zip(parts, shapes, strict=True)]
+
+
+def _resample(scores: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """scores [runs, tasks], idx [c, runs, tasks] -> [c, runs, tasks]: scores[idx[r, i, j], j]."""
+    tasks = scores.shape[1]
+    return np.take(scores.ravel(), idx * tasks + np.arange(tasks))
+
+
+def _run_counts(idx: np.ndarray, runs: int) -> np.ndarray:
+    """idx [c, runs, tasks] -> [c, tasks, runs] float: how often each run fills a task.
+
+    Statistics that only count (profiles, PoI) become exact integer sums over these, so they
+    need no [c, runs, tasks, ...] comparisons.
+    """
+    c, _, tasks = idx.shape
+    cell = (np.arange(c)[:, None, None] * tasks + np.arange(tasks)) * runs + idx  # (r, j, run)
+    counts = np.bincount(cell.ravel(), minlength=c * tasks * runs)
+    return counts.reshape(c, tasks, runs).astype(np.float64)
+
+
+def _iqm_replicates(scores: np.ndarray) -> Replicates:
+    """Replicates of rliable's aggregate_iqm (scipy trim_mean(x, 0.25, axis=None)): [c, 1].
+
+    The same partition and the same row sum as trim_mean on each resample, so equal bit for bit;
+    a resample holding a NaN is NaN (scipy's nan_policy="propagate").
+    """
+    has_nan = bool(np.isnan(scores).any())
+
+    def replicates(idx: list[np.ndarray]) -> np.ndarray:
+        flat = _resample(scores, idx[0]).reshape(len(idx[0]), -1)  # [c, runs x tasks], C order
+        n = flat.shape[1]
+        low = int(TRIM * n)
+        kept = np.partition(flat, (low, n - low - 1), axis=1)[:, low:n - low]
+        out = kept.mean(axis=1)
+        if has_nan:
+            out[np.isnan(flat).any(axis=1)] = np.nan
+        return out[:, None]
+    return replicates
+
+
+def _profile_replicates(scores: np.ndarray, taus: np.ndarray) -> Replicates:
+    """Replicates of :func:`_score_distribution`: [c, taus], fraction of resampled scores > tau.
+
+    Per replicate: sum over (task, run) of count x [score > tau] (exact integers) / runs x tasks.
+    """
+    runs, tasks = scores.shape
+    above = (scores.T[:, :, None] > taus[None, None, :]).reshape(tasks * runs, -1)  # [T n, taus]
+    above = above.astype(np.float64)  # float @ float: BLAS, exact on these small integers
+
+    def replicates(idx: list[np.ndarray]) -> np.ndarray:
+        counts = _run_counts(idx[0], runs).reshape(len(idx[0]), -1)  # [c, T n]
+        return (counts @ above) / (runs * tasks)
+    return replicates
+
+
+def _poi_replicates(scores_x: np.ndarray, scores_y: np.ndarray) -> Replicates:
+    """Replicates of :func:`poi_vectorised` under the independent bootstrap: [c, 1].
+
+    Per task the pair counts over resampled runs are cx^T [x_a > y_b] cy (exact integers),
+    then the same divisions and task mean as poi_vectorised.
+    """
+    n, m = scores_x.shape[0], scores_y.shape[0]
+    x, y = scores_x.T[:, :, None], scores_y.T[:, None, :]  # [T, n, 1], [T, 1, m]
+    greater, equal = (x > y).astype(np.float64), (x == y).astype(np.float64)  # [T, n, m]
+
+    def replicates(idx: list[np.ndarray]) -> np.ndarray:
+        cx, cy = _run_counts(idx[0], n), _run_counts(idx[1], m)  # [c, T, n], [c, T, m]
+        gt = np.einsum("rta,tab,rtb->rt", cx, greater, cy)
+        eq = np.einsum("rta,tab,rtb->rt", cx, equal, cy)
+        per_task = gt / (n * m) + 0.5 * (eq / (n * m))  # [c, T]
+        return per_task.mean(axis=1)[:, None]
+    return replicates
+
+
+def _bootstrap(inputs: Sequence[np.ndarray], replicates: Replicates, reps: int, seed: int,
+               chunk: int = BOOTSTRAP_CHUNK) -> np.ndarray:
+    """[reps, k] statistic of every replicate, rliable's draws from np.random seeded ``seed``.
+
+    inputs: one [runs, tasks] (StratifiedBootstrap) or several (StratifiedIndependentBootstrap,
+    run counts may differ). The global RNG is restored afterwards.
+    """
+    if reps < 1:
+        raise ValueError(f"reps must be at least 1, not {reps}")
+    shapes = [(int(a.shape[0]), int(a.shape[1])) for a in inputs]
+    with _global_seed(seed):
+        blocks = [replicates(idx) for idx in _run_indices(shapes, reps, chunk)]
+    return np.concatenate(blocks, axis=0)
+
+
+def percentile_interval(results: np.ndarray, size: float = CI_SIZE) -> np.ndarray:
+    """[reps, k] replicates -> [2, k] (lower; upper): arch's "percentile" conf_int, verbatim
+    arithmetic (the same quantiles, one np.percentile per column)."""
+    alpha = (1.0 - size) / 2
+    q = list(100 * np.array([alpha, 1.0 - alpha]))
+    bounds = [np.percentile(results[:, i], q) for i in range(results.shape[1])]
+    return np.array(bounds, dtype=np.float64).T.reshape(2, -1)
+
+
+def bootstrap_interval(inputs: Sequence[np.ndarray], replicates: Replicates, reps: int,
+                       seed: int, chunk: int = BOOTSTRAP_CHUNK) -> np.ndarray:
+    """[2, k] 95 % percentile CI; equal to ``rliable.library.get_interval_estimates`` run with
+    the global np.random seeded ``seed`` (inputs: one array, or several for the independent
+    bootstrap), for any ``chunk``."""
+    return percentile_interval(_bootstrap(inputs, replicates, reps, seed, chunk))
 
 
 def _iqm(scores: np.ndarray) -> np.ndarray:
@@ -343,13 +477,17 @@ def aggregate_iqm(matrices: dict[str, np.ndarray], reps: int = 50_000, seed: int
     """IQM over runs x tasks per method with 95 % stratified-bootstrap CIs (percentile).
 
     matrices: {method: [runs, tasks]}. Columns: method, iqm, ci_low, ci_high, runs, tasks.
+    The point is rliable's aggregate_iqm; the CI equals rliable's get_interval_estimates with
+    the method's seed (:func:`bootstrap_interval`), computed all replicates at once.
     """
     rows = []
     for method, scores in matrices.items():
-        point, interval = _interval(scores, _iqm, reps, seed, method)
-        rows.append({"method": method, "iqm": float(point[0]), "ci_low": float(interval[0, 0]),
-                     "ci_high": float(interval[1, 0]), "runs": scores.shape[0],
-                     "tasks": scores.shape[1]})
+        values = np.asarray(scores, dtype=np.float64)
+        interval = bootstrap_interval([values], _iqm_replicates(values), reps,
+                                      _key_seed(seed, method))
+        rows.append({"method": method, "iqm": float(_iqm(values)[0]),
+                     "ci_low": float(interval[0, 0]), "ci_high": float(interval[1, 0]),
+                     "runs": scores.shape[0], "tasks": scores.shape[1]})
     return pd.DataFrame(rows, columns=["method", "iqm", "ci_low", "ci_high", "runs", "tasks"])
 
 
@@ -358,8 +496,8 @@ def poi_vectorised(scores_x: np.ndarray, scores_y: np.ndarray) -> np.ndarray:
 
     scores_x [n, tasks], scores_y [m, tasks] -> [1]: per task P(x > y) + 0.5 P(x = y) over all
     n x m pairs (the U statistic / (n m)), averaged over tasks. Equals
-    ``rliable.metrics.probability_of_improvement`` (tests check it) at ~100x the speed, which the
-    bootstrap needs.
+    ``rliable.metrics.probability_of_improvement`` (tests check it) at ~100x the speed; the
+    bootstrap's statistic (:func:`_poi_replicates` computes it for all replicates at once).
     """
     x, y = scores_x[:, None, :], scores_y[None, :, :]  # [n, 1, T], [1, m, T]
     per_task = (x > y).mean(axis=(0, 1)) + 0.5 * (x == y).mean(axis=(0, 1))
@@ -373,15 +511,19 @@ def probability_of_improvement(matrices: dict[str, np.ndarray], reps: int = CURV
 
     pairs: (X, Y) names; default every pair, X the later method in ``matrices``' order (so a
     proposed method listed last is X). The point estimate is rliable's own
-    ``metrics.probability_of_improvement``. Columns: x, y, poi, ci_low, ci_high, tasks.
+    ``metrics.probability_of_improvement``; the CI equals rliable's get_interval_estimates of
+    :func:`poi_vectorised` on [X, Y] with the pair's seed. Columns: x, y, poi, ci_low, ci_high,
+    tasks.
     """
     names = list(matrices)
     if pairs is None:
         pairs = [(names[j], names[i]) for j in range(len(names)) for i in range(j)]
     rows = []
     for x, y in pairs:
-        key = f"{x} > {y}"
-        _, interval = _interval([matrices[x], matrices[y]], poi_vectorised, reps, seed, key)
+        sx = np.asarray(matrices[x], dtype=np.float64)
+        sy = np.asarray(matrices[y], dtype=np.float64)
+        interval = bootstrap_interval([sx, sy], _poi_replicates(sx, sy), reps,
+                                      _key_seed(seed, f"{x} > {y}"))
         rows.append({"x": x, "y": y,
                      "poi": float(metrics.probability_of_improvement(matrices[x], matrices[y])),
                      "ci_low": float(interval[0, 0]), "ci_high": float(interval[1, 0]),
@@ -398,17 +540,18 @@ def performance_profiles(matrices: dict[str, np.ndarray], taus: np.ndarray | Non
                          reps: int = CURVE_REPS, seed: int = 0) -> pd.DataFrame:
     """Score distributions (fraction of runs x tasks with normalised score > tau) with 95 % CIs.
 
-    Columns: method, tau, fraction, ci_low, ci_high.
+    The bands equal rliable's create_performance_profile (score distributions, percentile) with
+    the method's seed. Columns: method, tau, fraction, ci_low, ci_high.
     """
     taus = np.linspace(0.0, 1.0, 81) if taus is None else np.asarray(taus, dtype=np.float64)
     parts = []
     for method, scores in matrices.items():
-        with _global_seed(_key_seed(seed, method)):
-            profile, interval = rly.create_performance_profile(
-                {method: scores}, taus, custom_profile_func=_score_distribution, reps=reps)
-        parts.append(pd.DataFrame({"method": method, "tau": taus, "fraction": profile[method],
-                                   "ci_low": interval[method][0],
-                                   "ci_high": interval[method][1]}))
+        values = np.asarray(scores, dtype=np.float64)
+        interval = bootstrap_interval([values], _profile_replicates(values, taus), reps,
+                                      _key_seed(seed, method))
+        parts.append(pd.DataFrame({"method": method, "tau": taus,
+                                   "fraction": _score_distribution(values, taus),
+                                   "ci_low": interval[0], "ci_high": interval[1]}))
     if not parts:
         return pd.DataFrame(columns=["method", "tau", "fraction", "ci_low", "ci_high"])
     return pd.concat(parts, ignore_index=True)
