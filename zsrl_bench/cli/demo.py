@@ -20,7 +20,7 @@ from zsrl_bench.cli.grid_commands import GridConfig, ReportConfig, run_grid, run
 from zsrl_bench.core.paths import results_root
 from zsrl_bench.launch.grid import load_grid
 
-DEMO_REPS = 1000  # bootstrap replications: enough for a demo, 50,000 for real reports
+DEMO_REPS = 50_000  # bootstrap replications: the report's default (seconds, vectorised)
 FLOOR = "uniform"
 
 
