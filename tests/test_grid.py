@@ -298,9 +298,30 @@ def test_slurm_submission_script_carries_grid_resources(grid_file: Path, tmp_pat
     jobs = launch_slurm(spec, grid_cells, results, say=lambda _: None)
     assert [j.job_id for j in jobs] == ["4242_0", "4242_1"]
     script = (tmp_path / "submitted.sh").read_text()
-    for line in ("#SBATCH --partition=gpu", "#SBATCH --gpus-per-node=2", "#SBATCH --time=90",
-                 "#SBATCH --array=0-1%1", "#SBATCH --cpus-per-task=8"):
+    for line in ("#SBATCH --partition=gpu", "#SBATCH --time=90", "#SBATCH --array=0-1%1",
+                 "#SBATCH --cpus-per-task=8"):
         assert line in script, line
+    assert "--gpus-per-node" not in script  # these cells run on the CPU: no GPU asked for
+    for cell in grid_cells:
+        cell.config.device = "cuda"
+        shutil.rmtree(cell.run_dir, ignore_errors=True)
+    launch_slurm(spec, grid_cells, results, say=lambda _: None)
+    assert "#SBATCH --gpus-per-node=2" in (tmp_path / "submitted.sh").read_text()
+
+
+def test_launcher_slurm_without_sbatch_is_one_line(tmp_path: Path, data_root: Path,
+                                                  monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture) -> None:
+    grid = write_truth_grid(tmp_path / "truth.yaml")
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    monkeypatch.setenv("PATH", str(empty))
+    capsys.readouterr()
+    assert cli.main(["grid", f"grid={grid}", "launcher=slurm", f"data_root={data_root}",
+                     f"results_root={tmp_path / 'results'}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no `sbatch` on this machine's PATH" in err[0], err
+    assert not (tmp_path / "results").exists()
 
 
 TRUTH_GRID = """

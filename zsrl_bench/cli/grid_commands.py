@@ -20,7 +20,8 @@ from zsrl_bench.launch.launcher import (
     launch_cells,
     memory_note,
 )
-from zsrl_bench.launch.runner import cell_state
+from zsrl_bench.launch.runner import cell_state, check_slurm_launch
+from zsrl_bench.launch.slurm_jobs import job_states, slurm_job
 from zsrl_bench.records.runs import PROTOCOL_VERSION, set_aside_records
 
 
@@ -67,6 +68,8 @@ def run_grid(cfg: GridConfig) -> None:
         _say(f"skipping {sum(c.method in skipped for c in all_cells)} cell(s) of methods not "
              f"registered yet: {', '.join(skipped)}")
     runnable = [c for c in all_cells if c.method not in skipped]
+    if cfg.launcher == "slurm":  # refuse a cluster that cannot run it before collecting data
+        check_slurm_launch(spec)
     if spec.source == "local" and spec.collect.episodes > 0:
         _collect(spec, cfg.data_root)
     launch_cells(spec, runnable, cfg, cfg.results_root,
@@ -126,6 +129,8 @@ def run_status(cfg: StatusConfig) -> None:
     width = max([8, *(len(c.method_label) for c in all_cells)])
     print(f"{'method':<{width}s} {'domain':<10s} {'dataset':<8s} {'regime':<6s} {'seed':>4s} "
           f"{'state':<12s} {'progress':>18s}  error")
+    jobs = {c.run_dir: slurm_job(c.run_dir) for c in all_cells}  # cells a Slurm array trains
+    slurm = job_states(j for j in jobs.values() if j)
     for cell in all_cells:
         if cell.method in missing:
             state, progress, error = "unregistered", "", ""
@@ -138,6 +143,10 @@ def run_status(cfg: StatusConfig) -> None:
                 done = min(s.step, s.steps)
                 progress = f"{done}/{s.steps} ({100 * done / max(s.steps, 1):.0f}%)"
         counts[state] = counts.get(state, 0) + 1
+        job = jobs[cell.run_dir]
+        if job and state != "finished":  # the job's own state beside the record's
+            state_now = slurm.get(job, "not in squeue")
+            error = f"slurm {job} {state_now}" + (f"; {error}" if error else "")
         print(f"{cell.method_label:<{width}s} {cell.domain:<10s} {cell.dataset:<8s} "
               f"{cell.regime:<6s} {cell.seed:>4d} {state:<12s} {progress:>18s}  {error}")
     print("total: " + ", ".join(f"{n} {state}" for state, n in sorted(counts.items())))

@@ -57,6 +57,7 @@ class SlurmSpec:
     folder: str | None = None  # submitit logs; default <results_root>/slurm/<grid>
     cluster: str | None = None  # submitit cluster: None (auto: slurm), "local" or "debug"
     max_requeues: int = 10  # requeues on timeout or preemption
+    signal_delay_s: int = 90  # Slurm warns a task this long before its time limit (submitit's)
 
 
 @dataclass

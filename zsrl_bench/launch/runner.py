@@ -9,8 +9,10 @@ The trainer holds a lock on its run directory, so two launches never train a cel
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import queue
+import shutil
 import subprocess
 import threading
 import time
@@ -30,6 +32,7 @@ from zsrl_bench.launch.cell import (
     worker_argv,
 )
 from zsrl_bench.launch.grid import Cell, GridSpec
+from zsrl_bench.launch.slurm_jobs import check_fits, write_slurm_job
 from zsrl_bench.records.lock import is_locked
 from zsrl_bench.records.runs import RunRecord, set_aside_records
 from zsrl_bench.training.identity import config_difference, grid_difference
@@ -375,6 +378,24 @@ def launch_local(cells: Sequence[Cell], workers: int,
     return counts
 
 
+def _sbatch_reason(err: Exception) -> str:
+    """sbatch's own error line out of submitit's exception text."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    errors = [line for line in lines if "error" in line.lower()]
+    return (errors or lines or [type(err).__name__])[-1]
+
+
+def check_slurm_launch(spec: GridSpec) -> None:
+    """Before any work: ``sbatch`` is there and a node can hold one task of the grid."""
+    if spec.slurm.cluster not in (None, "slurm"):  # submitit's local or debug executor
+        return
+    if shutil.which("sbatch") is None:
+        raise UserError("launcher=slurm: no `sbatch` on this machine's PATH; run on a Slurm login "
+                        "node, or try scripts/slurm_test_cluster.sh start (docs/cli.md), or use "
+                        "launcher=local")
+    check_fits(spec.slurm.cpus, spec.slurm.mem_gb, spec.slurm.partition)
+
+
 def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
                  say: Callable[[str], None] = print, cells_per_gpu: int = 1) -> list[object]:
     """Submit the unfinished cells as one submitit job array, ``cells_per_gpu`` cells per job
@@ -388,19 +409,36 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
                         f"than the grid, e.g. {stale[0].label()}); run `zsrl status` for the "
                         f"keys, then move those run directories aside or change the grid")
     todo = [c for c in cells if states[c.run_dir] not in ("finished", "running")]
+    check_slurm_launch(spec)
     folder = Path(spec.slurm.folder or results_root / "slurm" / spec.name)
     executor = submitit.AutoExecutor(folder=folder, cluster=spec.slurm.cluster,
                                      slurm_max_num_timeout=spec.slurm.max_requeues)
+    gpus = spec.slurm.gpus if any(str(c.config.device).startswith("cuda") for c in todo) else 0
+    if gpus != spec.slurm.gpus:
+        say(f"the cells run on the CPU: asking Slurm for no GPU (slurm.gpus={spec.slurm.gpus} "
+            f"applies to device=cuda cells)")
     params = dict(name=f"zsrl-{spec.name}", timeout_min=spec.slurm.time_min,
-                  gpus_per_node=spec.slurm.gpus, cpus_per_task=spec.slurm.cpus,
-                  mem_gb=spec.slurm.mem_gb, slurm_array_parallelism=spec.slurm.array_parallelism)
+                  cpus_per_task=spec.slurm.cpus, mem_gb=spec.slurm.mem_gb,
+                  slurm_array_parallelism=spec.slurm.array_parallelism,
+                  slurm_signal_delay_s=spec.slurm.signal_delay_s)
+    if gpus:
+        params["gpus_per_node"] = gpus
     if spec.slurm.partition:
         params["slurm_partition"] = spec.slurm.partition
     executor.update_parameters(**params)
     groups = [todo[i:i + cells_per_gpu] for i in range(0, len(todo), cells_per_gpu)]
-    with executor.batch():
-        jobs = [executor.submit(CellJob(group[0].config) if len(group) == 1 else
-                                CellGroupJob([c.config for c in group])) for group in groups]
+    try:  # submitit prints sbatch's stderr itself on a refusal: the one line below says it
+        with contextlib.redirect_stderr(io.StringIO()), executor.batch():
+            jobs = [executor.submit(CellJob(group[0].config) if len(group) == 1 else
+                                    CellGroupJob([c.config for c in group])) for group in groups]
+    except submitit.core.utils.FailedJobError as err:  # sbatch refused: say why, in one line
+        raise UserError(f"sbatch refused the job array: {_sbatch_reason(err)}; change the "
+                        f"setting it names (slurm.gpus=, slurm.cpus=, slurm.mem_gb=, "
+                        f"slurm.partition=, slurm.time_min=; `sinfo` lists what the cluster "
+                        f"has)") from None
+    for job, group in zip(jobs, groups, strict=True):  # `zsrl status` shows each job's state
+        for cell in group:
+            write_slurm_job(cell.run_dir, str(getattr(job, "job_id", "")))
     ids = [getattr(j, "job_id", "?") for j in jobs]
     say(f"submitted {len(jobs)} job(s) to {executor.cluster} (logs: {folder}); ids: "
         f"{', '.join(map(str, ids[:5]))}{' ...' if len(ids) > 5 else ''}")

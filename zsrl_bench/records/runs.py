@@ -213,7 +213,8 @@ def method_label(algorithm: str, variant: str | None) -> str:
 
 # what a run folder may hold before its trainer writes config.yaml: a launcher's log and
 # failure record, the lock, a progress file
-_PRE_RECORD_FILES = frozenset({".lock", "train.log", "meta.json", "progress.json", "error.txt"})
+_PRE_RECORD_FILES = frozenset({".lock", "train.log", "meta.json", "progress.json", "error.txt",
+                               "slurm.json"})
 
 
 def check_run_folder(path: Path) -> None:
