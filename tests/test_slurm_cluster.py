@@ -23,7 +23,11 @@ from zsrl_bench.launch.slurm_jobs import job_states, slurm_job
 def _cluster_answers() -> bool:
     if shutil.which("sbatch") is None or shutil.which("sinfo") is None:
         return False
-    done = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, timeout=30)
+    try:  # without a controller sinfo retries for a while: give up after 20 s
+        done = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True,
+                              timeout=20)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
     return done.returncode == 0 and any(s in done.stdout for s in ("idle", "mix", "alloc"))
 
 
@@ -93,7 +97,7 @@ def test_a_grid_finishes_on_slurm_with_the_local_numbers(tmp_path: Path,
                                                          collected_root: Path) -> None:
     grid = _grid(tmp_path / "two.yaml")
     results = tmp_path / "slurm"
-    assert _launch(grid, results, collected_root) == 0
+    assert _launch(grid, results, collected_root, "slurm.array_parallelism=1") == 0
     runs = _runs(results)
     assert len(runs) == 2
     _wait(lambda: all(_meta(r).get("status") == "finished" for r in runs), "two finished cells")
@@ -103,7 +107,7 @@ def test_a_grid_finishes_on_slurm_with_the_local_numbers(tmp_path: Path,
     # the resources reach Slurm as the grid gives them
     shown = subprocess.run(["scontrol", "show", "job", slurm_job(runs[0])], capture_output=True,
                            text=True).stdout
-    for field in ("NumCPUs=1", "TimeLimit=00:05:00", "Partition=debug"):
+    for field in ("NumCPUs=1", "TimeLimit=00:05:00", "Partition=debug", "ArrayTaskThrottle=1"):
         assert field in shown, (field, shown)
     assert "mem=2G" in shown or "MinMemoryNode=2G" in shown, shown
 
