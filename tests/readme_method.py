@@ -15,12 +15,16 @@ _BLOCK = re.compile(r"```python\n# algorithms/(\w+)\.py\n(.*?)```", re.S)
 
 
 def readme_method() -> tuple[str, str, str]:
-    """(file stem, registered name, code) of the README's example method."""
+    """(file stem, registered name, code) of the README's example method, registered under a
+    name of its own (``<name>_readme_copy``): a reader who saved the example where its header
+    says has registered ``<name>`` already, and both are held to the contract."""
     found = _BLOCK.search(README.read_text())
     assert found, "README lost its add-a-method example (a ```python block headed # algorithms/…)"
     name = re.search(r'@register\("(\w+)"', found.group(2))
     assert name, "the README example registers no method"
-    return found.group(1), name.group(1), found.group(2)
+    copy = f"{name.group(1)}_readme_copy"
+    code = found.group(2).replace(f'@register("{name.group(1)}"', f'@register("{copy}"', 1)
+    return found.group(1), copy, code
 
 
 @contextlib.contextmanager

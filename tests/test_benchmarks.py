@@ -27,7 +27,8 @@ def load(name: str):
 @pytest.mark.parametrize("name", registry.learning_names())
 def test_train_speed_times_every_method(name: str) -> None:
     speed = load("train_speed")
-    out = speed.bench(speed.SpeedConfig(algorithm=name, preset="tiny", batch_size=32, steps=2,
+    tiny = "tiny" if "tiny" in registry.get(name).config_cls.PRESETS else None  # optional
+    out = speed.bench(speed.SpeedConfig(algorithm=name, preset=tiny, batch_size=32, steps=2,
                                         warmup=1, threads=1))
     assert out["algorithm"] == name and out["updates_per_s"] > 0 and out["metrics_finite"]
     assert out["parameters"] > 0

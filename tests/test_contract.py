@@ -36,6 +36,8 @@ pytestmark = pytest.mark.usefixtures("one_thread", "readme_method_registered")
 README_METHOD = readme_method()[1]
 # the floor (uniform) learns nothing: tests/test_uniform.py
 METHODS = [*registry.learning_names(), README_METHOD]
+# the methods this repository ships (a contributor's new file joins METHODS, not this list)
+SHIPPED = ("fb", "vcfb", "mcfb", "sf_lap", "hilp", "breeze", "cql", "td3", "td3_bc")
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +69,7 @@ def test_every_method_declares_the_contract():
     for name in METHODS:
         spec = registry.get(name)
         assert issubclass(spec.config_cls, MethodConfig) and issubclass(spec.agent_cls, Agent)
-        if name != README_METHOD:  # presets are optional; the shipped methods have both
+        if name in SHIPPED:  # presets are optional; the shipped methods have both
             assert {"demo", "tiny"} <= set(spec.config_cls.PRESETS), name
         cfg = spec.config_cls()
         for preset in spec.config_cls.PRESETS.values():
