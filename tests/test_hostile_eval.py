@@ -42,6 +42,10 @@ def test_a_single_task_run_evaluates_any_subset_of_its_tasks(td3_run: Path, caps
     assert "not a readable checkpoint" not in out and "walk" in out
     subset = (td3_run / "reeval" / "tasks-walk" / "step_4.csv").read_text().splitlines()[1:]
     assert subset and all(",walk," in line for line in subset)
+    # the same episodes (walk's seeds in the run), to float rounding of another batch size
+    walk = [line for line in full.splitlines() if ",walk," in line]
+    assert [float(x.rsplit(",", 1)[1]) for x in subset] == pytest.approx(
+        [float(x.rsplit(",", 1)[1]) for x in walk], rel=1e-4)
     assert (td3_run / "reeval" / "step_4.csv").read_text() == full  # not replaced
     assert (td3_run / "checkpoints" / "latest.pt").is_file()
 

@@ -271,3 +271,27 @@ def test_a_grid_name_that_leaves_the_reports_folder_is_refused(capsys, tmp_path:
                     "datasets: [random]\nseeds: [0]\nsource: local\n")
     refused(capsys, ["report", f"grid={grid}", f"results_root={tmp_path / 'r'}"], tmp_path,
             "name '../../outside' names the report folder")
+
+
+def test_threads_are_checked_where_cells_run_not_where_they_are_read(capsys,
+                                                                     tmp_path: Path) -> None:
+    """A grid's threads are its nodes': status and report read it on any machine; a local
+    launch on this machine refuses more threads than it has."""
+    from zsrl_bench.training.config import available_cores
+
+    grid = _grid(tmp_path, f"protocol: 2\ntrain: {{threads: {available_cores() + 1}}}\n")
+    assert main(["status", f"grid={grid}", f"results_root={tmp_path / 'r'}"]) == 0
+    refused(capsys, ["grid", f"grid={grid}", f"results_root={tmp_path / 'r'}"], tmp_path,
+            f"threads={available_cores() + 1}: this machine gives this process")
+
+
+def test_save_grid_refuses_a_file_name_no_grid_can_have(capsys, tmp_path: Path) -> None:
+    refused(capsys, ["train", "-m", *TR, "seed=0,1", f"save_grid={tmp_path / '_bad.yaml'}",
+                     f"results_root={tmp_path / 'r'}"], tmp_path, "name '_bad' names the report")
+
+
+def test_two_spellings_of_one_run_dir_are_one_folder(capsys, tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    refused(capsys, ["train", "-m", *TR, f"run_dir=x,{tmp_path / 'x'}", "dry_run=true"],
+            tmp_path, "would share the run directory")

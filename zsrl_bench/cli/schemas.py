@@ -38,7 +38,13 @@ from zsrl_bench.core.config import option, to_dict
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.offscreen_gl import offscreen_gl_default
 from zsrl_bench.launch.grid import SlurmSpec
-from zsrl_bench.training.config import EvalConfig, TrainConfig, check_train_config, regime
+from zsrl_bench.training.config import (
+    EvalConfig,
+    TrainConfig,
+    check_threads,
+    check_train_config,
+    regime,
+)
 
 
 @dataclass
@@ -110,6 +116,7 @@ def run_train(cmd: TrainCommand) -> None:
                         f"command as a sweep through the launcher")
     cfg = train_config(cmd)
     check_train_config(cfg)  # a bad count fails before the heavy imports
+    check_threads(cfg)  # this machine runs it
     from zsrl_bench.training.trainer import run_train as train  # torch: only when training
 
     train(cfg)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from zsrl_bench.launch.grid import (
     CellRule,
     GridSpec,
     cells,
+    check_grid_name,
     load_grid,
 )
 from zsrl_bench.launch.launcher import (
@@ -185,10 +187,11 @@ def sweep_cells(sweep: Sweep, commands: list[TrainCommand]) -> list[Cell]:
             default = default_run_dir(cfg)
             cfg = dataclasses.replace(cfg, run_dir=str(default.parent / variant / default.name))
         cell = Cell(cfg.algorithm, cfg.domain, cfg.dataset, cfg.seed, cfg)
-        if cell.run_dir in seen:
-            raise ConfigError(f"jobs {seen[cell.run_dir]!r} and {' '.join(job)!r} would share the "
-                              f"run directory {cell.run_dir}; sweep run_dir too, or drop one")
-        seen[cell.run_dir] = " ".join(job)
+        folder = os.path.abspath(cell.run_dir)  # x, ./x and y/../x are one folder
+        if folder in seen:
+            raise ConfigError(f"jobs {seen[folder]!r} and {' '.join(job)!r} would share the "
+                              f"run directory {folder}; sweep run_dir too, or drop one")
+        seen[folder] = " ".join(job)
         out.append(cell)
     return out
 
@@ -383,6 +386,7 @@ def _grid_file(name: str, all_cells: list[Cell], options: TrainCommand, say: Any
     path = Path(options.save_grid)
     if path.suffix not in (".yaml", ".yml"):
         raise ConfigError(f"save_grid={path}: give a path ending in .yaml")
+    check_grid_name(name, f"save_grid={path}")  # the file's stem is its name: loadable later
     spec = sweep_grid(name, all_cells, options.slurm)
     text = grid_text(spec)
     check_grid_target(path, text, options.overwrite)

@@ -191,6 +191,14 @@ def grid_path(name: str) -> Path:
 _GRID_NAME = re.compile(r"[A-Za-z0-9][\w.\-]*")
 
 
+def check_grid_name(name: str, where: str) -> None:
+    """A grid's name names its report folder, <results_root>/reports/<name>: a folder name."""
+    if not _GRID_NAME.fullmatch(name):
+        raise ConfigError(f"{where}: name {name!r} names the report folder "
+                          f"<results_root>/reports/<name>; use letters, digits, '_', '-' and "
+                          f"'.', starting with a letter or digit (no '/')")
+
+
 def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
     """Read and validate a grid file; ``slurm`` replaces some of its Slurm settings."""
     path = grid_path(name)
@@ -203,10 +211,7 @@ def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
                           f"datasets:, seeds:, ...), not a {type(contents).__name__}")
     spec = build(GridSpec, contents, {"slurm": dict(slurm or {})}, context=str(path))
     spec.name = spec.name or path.stem
-    if not _GRID_NAME.fullmatch(str(spec.name)):  # it names <results_root>/reports/<name>
-        raise ConfigError(f"{path}: name {spec.name!r} names the report folder "
-                          f"<results_root>/reports/<name>; use letters, digits, '_', '-' and "
-                          f"'.', starting with a letter or digit (no '/')")
+    check_grid_name(str(spec.name), str(path))
     for key in ("methods", "domains", "datasets", "seeds"):
         if not getattr(spec, key):
             raise ConfigError(f"{path}: field {key!r} is empty; list at least one")

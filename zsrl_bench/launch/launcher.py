@@ -26,7 +26,7 @@ from zsrl_bench.launch.runner import (
     visible_gpus,
 )
 from zsrl_bench.records.runs import check_run_folder
-from zsrl_bench.training.config import check_train_config
+from zsrl_bench.training.config import check_threads, check_train_config
 
 
 @dataclass
@@ -139,6 +139,11 @@ def launch_cells(spec: GridSpec, runnable: list[Cell], options: LaunchOptions,
     unfinished ones) or one submitit job array; a failed cell fails the command. ``say``
     prints a progress line (the CLI: stderr)."""
     if options.launcher == "local":
+        for cell in runnable:  # threads are this machine's: a Slurm task checks its node's
+            try:
+                check_threads(cell.config)
+            except UserError as err:
+                raise UserError(f"{cell.label()}: {err}") from None
         check_memory(runnable, options)
         codes: dict[int, int] = {}
         counts = launch_local(runnable, options.workers or default_workers(

@@ -409,6 +409,9 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
                         f"than the grid, e.g. {stale[0].label()}); run `zsrl status` for the "
                         f"keys, then move those run directories aside or change the grid")
     todo = [c for c in cells if states[c.run_dir] not in ("finished", "running")]
+    if not todo:
+        say("every cell is finished or running: nothing to submit")
+        return []
     check_slurm_launch(spec)
     folder = Path(spec.slurm.folder or results_root / "slurm" / spec.name)
     executor = submitit.AutoExecutor(folder=folder, cluster=spec.slurm.cluster,
@@ -436,9 +439,10 @@ def launch_slurm(spec: GridSpec, cells: Sequence[Cell], results_root: Path,
                         f"setting it names (slurm.gpus=, slurm.cpus=, slurm.mem_gb=, "
                         f"slurm.partition=, slurm.time_min=; `sinfo` lists what the cluster "
                         f"has)") from None
-    for job, group in zip(jobs, groups, strict=True):  # `zsrl status` shows each job's state
-        for cell in group:
-            write_slurm_job(cell.run_dir, str(getattr(job, "job_id", "")))
+    if executor.cluster == "slurm":  # `zsrl status` shows each job's state (not local ids)
+        for job, group in zip(jobs, groups, strict=True):
+            for cell in group:
+                write_slurm_job(cell.run_dir, str(getattr(job, "job_id", "")))
     ids = [getattr(j, "job_id", "?") for j in jobs]
     say(f"submitted {len(jobs)} job(s) to {executor.cluster} (logs: {folder}); ids: "
         f"{', '.join(map(str, ids[:5]))}{' ...' if len(ids) > 5 else ''}")

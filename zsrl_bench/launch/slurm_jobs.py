@@ -54,8 +54,9 @@ def job_states(job_ids: Iterable[str]) -> dict[str, str]:
 
 
 def largest_node(partition: str | None = None) -> tuple[int, int] | None:
-    """(CPUs, memory in MB) of the partition's largest node, as ``sinfo`` reports them; None
-    when ``sinfo`` is missing or says nothing usable."""
+    """(CPUs, memory in MB), each the largest over the partition's nodes as ``sinfo`` reports
+    them (a bound: a task above either fits no node); None when ``sinfo`` is missing or says
+    nothing usable."""
     if shutil.which("sinfo") is None:
         return None
     args = ["sinfo", "-h", "-o", "%c %m", *(["-p", partition] if partition else [])]

@@ -24,10 +24,16 @@ from zsrl_bench.training.tracking import LOGGERS
 COMPILE_BACKENDS = ("inductor", "aot_eager")
 
 
+DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen", "point_mass_maze", "cheetah", "cartpole")
+DOMAIN_HELP = " | ".join(DOMAIN_NAMES)  # every --help that takes a domain lists them all
+# the domains whose episodes `zsrl collect` simulates (kitchen's data come from D4RL/Minari)
+SIMULATED_DOMAINS = tuple(d for d in DOMAIN_NAMES if d != "kitchen")
+
+
 @dataclass
 class TrainConfig:
     algorithm: str = option("fb", "a registered algorithm (`zsrl algorithms`)")
-    domain: str = option("walker", "walker | quadruped | jaco | kitchen")
+    domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("rnd", "dataset name: rnd, aps, proto, diayn, random, ...")
     source: str = option("exorl", "exorl (official files) | local (`zsrl collect`) | minari, d4rl "
                                   "(Kitchen HDF5 files)")
@@ -148,7 +154,6 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
 
 # the names the trainer knows, kept here (no simulator import) so that dry runs check them;
 # tests/test_hostile_inputs.py keeps them equal to zsrl_bench.envs.DOMAINS and the loaders
-DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen", "point_mass_maze", "cheetah", "cartpole")
 SOURCE_NAMES = ("exorl", "local", "minari", "d4rl")
 GOAL_STATE_DOMAINS = ("point_mass_maze",)  # reward domains whose tasks also have a goal state
 _DEVICE = re.compile(r"cpu|cuda(:\d+)?")
@@ -183,7 +188,6 @@ def check_train_config(cfg: TrainConfig) -> None:
     seed, an unknown domain, source or device, a replication switch on a domain it does not apply
     to, or a variant that is no folder name."""
     check_counts(cfg, COUNTS)
-    check_threads(cfg)
     if cfg.seed < 0:
         raise ConfigError(f"seed={cfg.seed}: must be an integer >= 0")
     for key, value, known in (("domain", cfg.domain, DOMAIN_NAMES),

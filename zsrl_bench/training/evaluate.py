@@ -49,9 +49,13 @@ def eval_layout(tasks: Sequence[str], episodes: int) -> list[int]:
     return [t for t in range(len(tasks)) for _ in range(episodes)]
 
 
-def eval_seeds(tasks: Sequence[str], episodes: int, seed: int, step: int) -> list[int]:
-    """The episode seed of each environment of one evaluation (see :func:`episode_seed`)."""
-    return [episode_seed(seed, step, t, e) for t in range(len(tasks)) for e in range(episodes)]
+def eval_seeds(tasks: Sequence[str], episodes: int, seed: int, step: int,
+               task_index: Mapping[str, int] | None = None) -> list[int]:
+    """The episode seed of each environment of one evaluation (see :func:`episode_seed`);
+    ``task_index``: {task: its index in the run's task list} (default: its position here), so
+    a re-evaluation of some of a run's tasks replays the episodes its training evaluated."""
+    index = [(task_index or {}).get(task, t) for t, task in enumerate(tasks)]
+    return [episode_seed(seed, step, i, e) for i in index for e in range(episodes)]
 
 
 def make_eval_envs(domain: str, tasks: Sequence[str], episodes: int, lean: bool = True,
@@ -74,7 +78,8 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
              goal_by_task: dict[str, torch.Tensor] | None = None,
              envs: EnvBatch | None = None,
              should_stop: Callable[[], None] | None = None,
-             reward: CustomReward | None = None) -> list[TaskResult]:
+             reward: CustomReward | None = None,
+             task_index: Mapping[str, int] | None = None) -> list[TaskResult]:
     """Roll out ``episodes`` episodes of each task with the policy pi(., z_task), all at once.
 
     z_by_task: {task: z [d]}. goal_by_task: {task: goal observation [o]} of a goal domain; an
@@ -83,7 +88,7 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
     when None); episodes are seeded by (seed, step, task, episode) either way.
     ``should_stop()``, called between environment steps, may raise to stop (a stop signal).
     ``reward``: a user's reward function scores every step instead of the task's reward (the
-    environments still start as the task's do).
+    environments still start as the task's do). ``task_index``: see :func:`eval_seeds`.
     """
     tasks = list(z_by_task)
     owners = eval_layout(tasks, episodes)
@@ -95,8 +100,8 @@ def evaluate(agent: Agent, domain: str, z_by_task: dict[str, torch.Tensor], epis
     goals = None
     if goal_by_task and agent.goal_z_per_step:
         goals = torch.stack([goal_by_task[tasks[t]] for t in owners]).to(device)  # [E, o]
-    returns = rollout(agent, envs, eval_seeds(tasks, episodes, seed, step), z, device, goals,
-                      should_stop, reward)
+    returns = rollout(agent, envs, eval_seeds(tasks, episodes, seed, step, task_index), z,
+                      device, goals, should_stop, reward)
     return [TaskResult(task, [float(r) for r, o in zip(returns, owners, strict=True) if o == t])
             for t, task in enumerate(tasks)]
 

@@ -166,6 +166,7 @@ class Trainer:
         # (a single-task reference needs neither: z names the task's learner, z_for_task)
         self.goals: dict[str, torch.Tensor] = {}
         self.reward_sets = {}
+        self.infers_from_rewards = not per_task and not by_goal  # z from reward-labelled samples
         if by_goal and not per_task:
             reference = raw.observations[0]
             self.goals = {task: torch.as_tensor(self.domain.goal_observation(task, reference),
@@ -283,6 +284,7 @@ class Trainer:
 
     def run(self) -> dict[str, Any]:
         """Train (or resume) to ``steps`` holding the run's lock; returns meta.json's content."""
+        check_threads(self.cfg)  # where it trains: a Slurm node's cores, not the login node's
         check_run_folder(self.record.path)
         with RunLock(self.record.path):
             return self._run()
@@ -314,7 +316,8 @@ class Trainer:
                                   dataset_path=str(self.dataset_path),
                                   dataset_size=self.dataset.describe(), preset=cfg.preset,
                                   variant=cfg.variant, error=None,
-                                  reward_set_redraw=self.redraws_reward_set,
+                                  reward_set_redraw=(self.redraws_reward_set
+                                                     and self.infers_from_rewards),
                                   started=record.read_meta().get("started", now()),
                                   resumed_at=start or None)
         if cfg.preset:
@@ -524,10 +527,12 @@ def run_eval(cfg: EvalConfig) -> None:
         folder, videos = folder / f"reward_{reward.key}", videos / f"reward_{reward.key}"
     out = folder / f"step_{step}.csv"
     envs = trainer.make_eval_envs(list(z_by_task), train_cfg.eval_episodes, cfg.eval_workers)
+    # a task of the run keeps its episode seeds (its index in the run's tasks), as in eval.csv
+    index = {task: trained.index(task) for task in z_by_task if task in trained}
     results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
                        train_cfg.seed, step, trainer.device,
                        goal_by_task=None if reward else trainer.goals or None, envs=envs,
-                       reward=reward)
+                       reward=reward, task_index=index if reward is None else None)
     if label is not None:  # the user's reward, in the environment of the task it ran in
         results = [TaskResult(label, r.returns) for r in results]
     rows = [{"step": step, "task": r.task, "episode": e, "return": v}
