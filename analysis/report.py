@@ -226,11 +226,13 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     log(f"drew {len(drawn)} figures")
 
     report = out / "report.md"
+    tops = {d: (max_returns or {}).get(d) or scores.max_return(d)
+            for d in tables.ordered(used["domain"].astype(str), "domain")}
     write_text(report, _report_md(out, grid_name, root, runs, used, missing, cell_table,
                                   aggregates, matrices, drawn, regimes, methods, reps,
                                   curve_reps, seed, include_failed, comparison,
                                   len(store.set_aside), reference, by_reference,
-                                  reference_step))
+                                  reference_step, tops))
     files.append(report)
     tick = time.perf_counter()
     page = html_page.write_html(html_page.Page(
@@ -239,8 +241,7 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
         aggregates=aggregates, figures=list(drawn),
         csvs=[p for p in files if p.parent == out / "tables" and p.suffix == ".csv"],
         regimes=regimes, methods=methods, episodes=sorted(set(task_scores["episodes"])),
-        max_returns={d: (max_returns or {}).get(d) or scores.max_return(d)
-                     for d in tables.ordered(used["domain"].astype(str), "domain")},
+        max_returns=tops,
         reps=reps, curve_reps=curve_reps, seed=seed,
         comparison=comparison, reference=reference, reference_step=reference_step,
         reference_aggregates={r: v["aggregates"] for r, v in by_reference.items()}))
@@ -380,7 +381,8 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
                include_failed: bool, comparison: pd.DataFrame, set_aside: int,
                reference: str | None = None,
                by_reference: dict[str, dict[str, dict[str, Any]]] | None = None,
-               reference_step: str = "task_run_best") -> str:
+               reference_step: str = "task_run_best",
+               tops: dict[str, float] | None = None) -> str:
     lines = [f"# Report: {grid}", "",
              f"Generated {now()} from `{root / 'runs'}` by `analysis.build_report`. Methods: "
              f"{', '.join(tables.display_method(m) for m in methods)}.", "",
@@ -389,8 +391,9 @@ def _report_md(out: Path, grid: str, root: Path, runs: pd.DataFrame, used: pd.Da
              "regime), the evaluation step whose seed-averaged domain score is highest — the "
              "paper's protocol, selected by rollouts and therefore optimistic. *last*: the last "
              "evaluation step every seed of the cell reached. Tables show mean ± std over seeds "
-             "(ddof=1). Aggregates (rliable): per-task IQM / the domain's max return (1000 "
-             "walker and quadruped, 250 jaco), IQM over runs × tasks with 95 % "
+             "(ddof=1). Aggregates (rliable): per-task IQM / the domain's max return ("
+             + ", ".join(f"{d} {v:g}" for d, v in (tops or {}).items())
+             + "), IQM over runs × tasks with 95 % "
              f"stratified-bootstrap CIs ({reps} reps; profiles and probability of improvement "
              f"{curve_reps} reps; seed {seed}).", ""]
     lines += _runs_section(runs, used, missing, include_failed, set_aside)

@@ -77,7 +77,9 @@ class GpuCheckConfig:
 def _agent(name: str, cfg: GpuCheckConfig, device: torch.device) -> Any:
     spec = get_domain(DOMAIN).spec
     agent_options = {"batch_size": cfg.batch_size} if cfg.batch_size else {}
-    algo_cfg = algorithm_config(TrainConfig(algorithm=name, domain=DOMAIN, preset=cfg.preset,
+    # a method without that preset (presets are optional) runs at its defaults
+    preset = cfg.preset if cfg.preset in registry.get(name).config_cls.PRESETS else None
+    algo_cfg = algorithm_config(TrainConfig(algorithm=name, domain=DOMAIN, preset=preset,
                                             agent=agent_options))
     agent = registry.get(name).agent_cls(algo_cfg, spec.obs_dim, spec.action_dim, device,
                                          cfg.seed)

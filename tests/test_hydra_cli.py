@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from zsrl_bench.agents import registry
 from zsrl_bench.cli.app import COMMANDS, main
 from zsrl_bench.cli.completion import completions
 from zsrl_bench.cli.compose import compose
@@ -78,9 +79,8 @@ def test_grammar_add_remove_force_lists_interpolation(capsys) -> None:
     (["sed=1"], "unknown option 'sed'; known: "),
     (["agent.foo=1"], "unknown option 'agent.foo'; known agent options: batch_size, z_dim"),
     (["+agent.foo=1"], "unknown option 'agent.foo'"),
-    (["algorithm=zzz"],
-     "unknown algorithm 'zzz'; known: breeze, cql, fb, hilp, mcfb, sf_lap, td3, td3_bc, "
-     "uniform, vcfb"),
+    (["algorithm=zzz"],  # every registered method, a contributor's new one included
+     f"unknown algorithm 'zzz'; known: {', '.join(sorted(registry.names()))}"),
     (["seed=abc"], "seed: Value 'abc' of type 'str' could not be converted to Integer"),
     (["tasks=[a"], "cannot parse 'tasks=[a'"),
     (["seed=0,1"], "is a sweep: add -m"),

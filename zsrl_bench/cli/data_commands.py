@@ -11,6 +11,7 @@ from typing import Any
 from zsrl_bench.core.atomic import write_json
 from zsrl_bench.core.config import check_counts, option
 from zsrl_bench.core.paths import data_root, data_root_option, dataset_dir
+from zsrl_bench.training.config import DOMAIN_HELP, SIMULATED_DOMAINS
 
 # The data modules import dm_control (and collection torch): each command imports what it needs
 # when it runs, so that `zsrl --help` and one-line errors stay fast.
@@ -18,7 +19,7 @@ from zsrl_bench.core.paths import data_root, data_root_option, dataset_dir
 
 @dataclass
 class CollectConfig:
-    domain: str = option("walker", "walker | quadruped | jaco")
+    domain: str = option("walker", " | ".join(SIMULATED_DOMAINS))
     policy: str = option("random", "collection policy (see zsrl_bench.data.policies)")
     episodes: int = option(20, "total episodes the dataset should hold (rerun continues)")
     seed: int = option(0, "collection seed; episode i uses (seed, i)")
@@ -73,7 +74,7 @@ def run_collect(cfg: CollectConfig) -> None:
 
 @dataclass
 class RelabelConfig:
-    domain: str = option("walker", "walker | quadruped | jaco | kitchen")
+    domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")
     source: str = option("local", "local | exorl")
     tasks: list[str] = option(help="tasks to label; default: all of the domain's", factory=list)
@@ -99,7 +100,7 @@ def run_relabel(cfg: RelabelConfig) -> None:
 
 @dataclass
 class DatasetSummaryConfig:
-    domain: str = option("walker", "walker | quadruped | jaco | kitchen")
+    domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")
     source: str = option("local", "local | exorl")
     compare: list[str] = option(help="more datasets of the domain to overlay", factory=list)
