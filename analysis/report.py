@@ -226,8 +226,8 @@ def build_report(results_root: str | os.PathLike, grid_name: str,
     log(f"drew {len(drawn)} figures")
 
     report = out / "report.md"
-    tops = {d: (max_returns or {}).get(d) or scores.max_return(d)
-            for d in tables.ordered(used["domain"].astype(str), "domain")}
+    tops = scores.max_returns_of(tables.ordered(used["domain"].astype(str), "domain"),
+                                 max_returns)
     write_text(report, _report_md(out, grid_name, root, runs, used, missing, cell_table,
                                   aggregates, matrices, drawn, regimes, methods, reps,
                                   curve_reps, seed, include_failed, comparison,

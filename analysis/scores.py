@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import zlib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,6 +185,12 @@ def max_return(domain: str) -> float:
     return get_domain(domain).spec.best_return
 
 
+def max_returns_of(domains: Iterable[str], given: dict[str, float] | None = None
+                   ) -> dict[str, float]:
+    """{domain: its normaliser}: ``given``'s value where it has one, else :func:`max_return`."""
+    return {d: (given or {}).get(d) or max_return(d) for d in domains}
+
+
 @dataclass
 class Matrices:
     """rliable's data contract for one regime and protocol.
@@ -216,7 +222,7 @@ def score_matrices(tasks: pd.DataFrame, regime: str, protocol: str,
     chosen = _at_steps(tasks, steps)
     chosen = chosen.assign(method=chosen["method"].astype(str), domain=chosen["domain"].astype(str),
                            dataset=chosen["dataset"].astype(str), task=chosen["task"].astype(str))
-    tops = {d: (max_returns or {}).get(d) or max_return(d) for d in chosen["domain"].unique()}
+    tops = max_returns_of(chosen["domain"].unique(), max_returns)
     chosen["score"] = chosen["iqm"] / chosen["domain"].map(tops)
     methods = list(methods) if methods is not None else sorted(chosen["method"].unique())
     methods = [m for m in methods if m in set(chosen["method"])]
@@ -270,7 +276,7 @@ def reference_task_bests(tasks: pd.DataFrame, matrices: Matrices, reference: str
     best = mine.groupby([*label, "seed"], observed=True)["iqm"].max().reset_index()
     best["rank"] = best.groupby(label)["seed"].rank(method="first") - 1
     best = best[best["rank"] < matrices.runs.get(reference, len(best))]
-    tops = {d: (max_returns or {}).get(d) or max_return(d) for d in best["domain"].unique()}
+    tops = max_returns_of(best["domain"].unique(), max_returns)
     best["score"] = best["iqm"] / best["domain"].map(tops)
     means = best.groupby(label)["score"].mean()
     return np.array([means.get(t, np.nan) for t in matrices.tasks], dtype=np.float64)

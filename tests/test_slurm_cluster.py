@@ -93,6 +93,22 @@ def _same_evaluations(slurm_run: Path, local_results: Path) -> None:
     assert (slurm_run / "eval.csv").read_text() == (local / "eval.csv").read_text()
 
 
+def _stopped_mid_run(grid_path: Path, data: Path, steps: int, eval_every: int,
+                     stop: list[str]) -> tuple[Path, Path, Path, str]:
+    """A one-cell FB grid (checkpoint every 50 updates) on Slurm, stopped by ``stop + [job]``
+    once it passed 100 updates, its record `interrupted`: (grid, results, run, job)."""
+    grid = _grid(grid_path, "fb", "[0]", steps=steps, eval_every=eval_every,
+                 checkpoint_every=50, log_every=50)
+    results = grid_path.parent / "slurm"
+    assert _launch(grid, results, data) == 0
+    [run] = _runs(results)
+    _wait(lambda: _step(run) >= 100, "100 updates")
+    job = slurm_job(run)
+    subprocess.run([*stop, job], check=True)
+    _wait(lambda: _meta(run).get("status") == "interrupted", "the interrupted record")
+    return grid, results, run, job
+
+
 def test_a_grid_finishes_on_slurm_with_the_local_numbers(tmp_path: Path,
                                                          collected_root: Path) -> None:
     grid = _grid(tmp_path / "two.yaml")
@@ -116,15 +132,8 @@ def test_a_requeued_cell_resumes_with_the_same_numbers(tmp_path: Path,
                                                        collected_root: Path) -> None:
     """`scontrol requeue` of a running task: SIGTERM, the run records `interrupted` at its
     checkpoint, Slurm runs the task again and it resumes there, training no step twice."""
-    grid = _grid(tmp_path / "long.yaml", "fb", "[0]", steps=600, eval_every=300,
-                 checkpoint_every=50, log_every=50)
-    results = tmp_path / "slurm"
-    assert _launch(grid, results, collected_root) == 0
-    [run] = _runs(results)
-    _wait(lambda: _step(run) >= 100, "100 updates")
-    job = slurm_job(run)
-    subprocess.run(["scontrol", "requeue", job], check=True)
-    _wait(lambda: _meta(run).get("status") == "interrupted", "the interrupted record")
+    grid, results, run, job = _stopped_mid_run(tmp_path / "long.yaml", collected_root, 600, 300,
+                                               ["scontrol", "requeue"])
     # a requeued job waits for its begin time; start it now
     _wait(lambda: job_states([job]).get(job) == "PENDING", "the requeued job pending", 60)
     subprocess.run(["scontrol", "update", f"JobId={job}", "StartTime=now"], check=True)
@@ -165,15 +174,8 @@ def test_a_cell_past_its_time_limit_is_requeued_and_finishes(tmp_path: Path,
 
 def test_scancel_records_interrupted_and_a_rerun_resumes(tmp_path: Path, collected_root: Path,
                                                          capsys) -> None:
-    grid = _grid(tmp_path / "cancel.yaml", "fb", "[0]", steps=400, eval_every=400,
-                 checkpoint_every=50, log_every=50)
-    results = tmp_path / "slurm"
-    assert _launch(grid, results, collected_root) == 0
-    [run] = _runs(results)
-    _wait(lambda: _step(run) >= 100, "100 updates")
-    job = slurm_job(run)
-    subprocess.run(["scancel", job], check=True)
-    _wait(lambda: _meta(run).get("status") == "interrupted", "the interrupted record")
+    grid, results, run, job = _stopped_mid_run(tmp_path / "cancel.yaml", collected_root, 400, 400,
+                                               ["scancel"])
     capsys.readouterr()
     assert main(["status", f"grid={grid}", f"results_root={results}"]) == 0
     row = capsys.readouterr().out.splitlines()[1]

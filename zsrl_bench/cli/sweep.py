@@ -118,11 +118,20 @@ def _fast_keys(sweep: Sweep) -> frozenset[str]:
                      if k in plain and k not in excluded and roots.count(k) == 1)
 
 
-_DEFAULT = TrainCommand()
-# fields that merge key by key (a dict, a dataclass): a value does not simply replace another
-_CONTAINER_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainCommand)
-                              if isinstance(getattr(_DEFAULT, f.name), dict)
-                              or dataclasses.is_dataclass(getattr(_DEFAULT, f.name)))
+def _merges(value: Any) -> bool:
+    """A dict or a dataclass: an override merges into it key by key."""
+    return isinstance(value, dict) or dataclasses.is_dataclass(value)
+
+
+def _mutable(value: Any) -> bool:
+    """A value two jobs must not share (each composition makes its own)."""
+    return isinstance(value, list) or _merges(value)
+
+
+_DEFAULTS = {f.name: getattr(TrainCommand(), f.name) for f in dataclasses.fields(TrainCommand)}
+# fields that merge key by key: a value does not simply replace another
+_CONTAINER_FIELDS = frozenset(name for name, value in _DEFAULTS.items() if _merges(value))
+_MUTABLE_FIELDS = tuple(name for name, value in _DEFAULTS.items() if _mutable(value))
 _UNTYPED = object()  # a value that does not type: the job composes on its own
 
 
@@ -157,14 +166,8 @@ def _with_values(base: TrainCommand, values: dict[str, Any]) -> TrainCommand:
     composition makes its own, so that no two jobs share one."""
     copies = {name: getattr(base, name) for name in _MUTABLE_FIELDS}
     copies.update(values)  # a typed list value is cached: one per distinct override
-    return dataclasses.replace(base, **{k: copy.deepcopy(v) if isinstance(v, (list, dict))
-                                        or dataclasses.is_dataclass(v) else v
+    return dataclasses.replace(base, **{k: copy.deepcopy(v) if _mutable(v) else v
                                         for k, v in copies.items()})
-
-
-_MUTABLE_FIELDS = tuple(f.name for f in dataclasses.fields(TrainCommand)
-                        if isinstance(getattr(_DEFAULT, f.name), (list, dict))
-                        or dataclasses.is_dataclass(getattr(_DEFAULT, f.name)))
 
 
 def variant_name(swept: dict[str, list[str]], job: list[str]) -> str:

@@ -13,7 +13,7 @@ import subprocess
 from collections.abc import Iterable
 from pathlib import Path
 
-from zsrl_bench.core.atomic import write_text
+from zsrl_bench.core.atomic import write_json
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.records.runs import now
 
@@ -23,7 +23,7 @@ SLURM_FILE = "slurm.json"
 def write_slurm_job(run_dir: Path, job_id: str) -> None:
     """Record the job that trains the cell of ``run_dir`` (atomically; the folder is made)."""
     Path(run_dir).mkdir(parents=True, exist_ok=True)
-    write_text(Path(run_dir) / SLURM_FILE, json.dumps({"job_id": job_id, "submitted": now()}))
+    write_json(Path(run_dir) / SLURM_FILE, {"job_id": job_id, "submitted": now()})
 
 
 def slurm_job(run_dir: Path) -> str | None:
@@ -34,38 +34,32 @@ def slurm_job(run_dir: Path) -> str | None:
         return None
 
 
+def _ask(args: list[str]) -> str:
+    """The stdout of a Slurm client command; "" when it is missing, fails or hangs."""
+    if shutil.which(args[0]) is None:
+        return ""
+    try:
+        return subprocess.run(args, capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+
+
 def job_states(job_ids: Iterable[str]) -> dict[str, str]:
     """{job id: Slurm state} of the ids ``squeue`` still knows ({} without ``squeue``)."""
     ids = sorted({j for j in job_ids if j})
-    if not ids or shutil.which("squeue") is None:
+    if not ids:
         return {}
-    try:
-        done = subprocess.run(["squeue", "-h", "-r", "-t", "all", "-o", "%i %T", "-j",
-                               ",".join(ids)],
-                              capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return {}
-    states = {}
-    for line in done.stdout.splitlines():
-        parts = line.split()
-        if len(parts) == 2:
-            states[parts[0]] = parts[1]
-    return states
+    out = _ask(["squeue", "-h", "-r", "-t", "all", "-o", "%i %T", "-j", ",".join(ids)])
+    return dict(parts for parts in map(str.split, out.splitlines()) if len(parts) == 2)
 
 
 def largest_node(partition: str | None = None) -> tuple[int, int] | None:
     """(CPUs, memory in MB), each the largest over the partition's nodes as ``sinfo`` reports
     them (a bound: a task above either fits no node); None when ``sinfo`` is missing or says
     nothing usable."""
-    if shutil.which("sinfo") is None:
-        return None
-    args = ["sinfo", "-h", "-o", "%c %m", *(["-p", partition] if partition else [])]
-    try:
-        done = subprocess.run(args, capture_output=True, text=True, timeout=30)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
+    out = _ask(["sinfo", "-h", "-o", "%c %m", *(["-p", partition] if partition else [])])
     sizes = []
-    for line in done.stdout.splitlines():
+    for line in out.splitlines():
         parts = line.replace("+", "").split()
         if len(parts) == 2 and all(p.isdigit() for p in parts):
             sizes.append((int(parts[0]), int(parts[1])))

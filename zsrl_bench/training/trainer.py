@@ -97,6 +97,12 @@ def expected_config_yaml(cfg: TrainConfig) -> str:
     return config_yaml(run_config(cfg, to_dict(algorithm_config(cfg)), method_defaults(cfg)))
 
 
+def run_tasks(cfg: TrainConfig) -> list[str]:
+    """The tasks a run evaluates (and a single-task reference trains): ``tasks``, else its
+    domain's for the dataset."""
+    return list(cfg.tasks) or list(get_domain(cfg.domain).tasks_for(cfg.dataset))
+
+
 class Trainer:
     """Holds a run's dataset, agent, RNG and record; ``run()`` trains to ``steps``."""
 
@@ -113,7 +119,7 @@ class Trainer:
         self.spec = registry.get(cfg.algorithm)
         self._eval_envs: EnvBatch | None = None
         self.domain = get_domain(cfg.domain)
-        self.tasks = check_tasks(cfg.domain, cfg.tasks or self.domain.tasks_for(cfg.dataset))
+        self.tasks = check_tasks(cfg.domain, run_tasks(cfg))
         self.algo_cfg = algorithm_config(cfg)
         self.record = RunRecord(cfg.run_dir or default_run_dir(cfg))
         self.dataset_path = dataset_location(cfg.source, cfg.domain, cfg.dataset,
@@ -220,7 +226,7 @@ class Trainer:
         null: the method's reference rule, ``REDRAW_REWARD_SET``)."""
         if self.cfg.reward_set_redraw is not None:
             return bool(self.cfg.reward_set_redraw)
-        return bool(getattr(self.spec.config_cls, "REDRAW_REWARD_SET", False))
+        return bool(self.spec.config_cls.REDRAW_REWARD_SET)
 
     def _draw_reward_sets(self, seed: int) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
         cfg = self.cfg
@@ -497,7 +503,7 @@ def run_eval(cfg: EvalConfig) -> None:
     for key in ("eval_episodes", "device", "data_root"):
         if getattr(cfg, key) is not None:
             setattr(train_cfg, key, getattr(cfg, key))
-    trained = list(train_cfg.tasks) or get_domain(train_cfg.domain).tasks_for(train_cfg.dataset)
+    trained = run_tasks(train_cfg)
     per_task = registry.get(train_cfg.algorithm).agent_cls.per_task
     if per_task:  # its checkpoint holds one learner per trained task: build with all of them
         _check_trained_tasks(cfg, train_cfg.algorithm, trained)
@@ -512,7 +518,7 @@ def run_eval(cfg: EvalConfig) -> None:
     step = trainer._load_checkpoint()
     # outputs keyed by what distinguishes them: the reward's file, a task set of its own
     folder = record.path / "reeval"
-    videos = record.path / "videos"
+    video_dir = record.path / "videos"
     if reward is None:
         z_by_task = trainer.infer_z(step)
         if per_task and cfg.tasks:
@@ -520,11 +526,11 @@ def run_eval(cfg: EvalConfig) -> None:
         label = None
         if list(z_by_task) != trained:
             key = "tasks-" + "+".join(z_by_task)
-            folder, videos = folder / key, videos / key
+            folder, video_dir = folder / key, video_dir / key
     else:
         z_by_task = {trainer.tasks[0]: trainer.infer_z_from_reward(reward)}
         label = reward.label
-        folder, videos = folder / f"reward_{reward.key}", videos / f"reward_{reward.key}"
+        folder, video_dir = folder / f"reward_{reward.key}", video_dir / f"reward_{reward.key}"
     out = folder / f"step_{step}.csv"
     envs = trainer.make_eval_envs(list(z_by_task), train_cfg.eval_episodes, cfg.eval_workers)
     # a task of the run keeps its episode seeds (its index in the run's tasks), as in eval.csv
@@ -545,7 +551,7 @@ def run_eval(cfg: EvalConfig) -> None:
 
         try:
             videos = record_videos(trainer.agent, train_cfg.domain, z_by_task, train_cfg.seed,
-                                   step, trainer.device, videos / f"step_{step}",
+                                   step, trainer.device, video_dir / f"step_{step}",
                                    goal_by_task=None if reward else trainer.goals or None,
                                    reward_of=trainer.reward_of,
                                    scale_actions=not train_cfg.replicate_unscaled_actions)
