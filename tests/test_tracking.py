@@ -105,7 +105,9 @@ def test_a_wandb_offline_run_holds_the_same_metrics(data_root: Path, tmp_path: P
     pytest.importorskip("wandb")
     run = tmp_path / "run"
     interrupted_then_resumed(data_root, run, "wandb", monkeypatch)
-    assert len({p.name.rsplit("-", 1)[-1] for p in run.glob("wandb/offline-run-*")}) == 1
+    # One run id across both sessions; read from run-<id>.wandb, since W&B adds a suffix to the
+    # folder name when the resumed session starts within the same second.
+    assert len({p.stem for p in run.glob("wandb/offline-run-*/run-*.wandb")}) == 1
     steps = [int(row["_step"]) for row in wandb_history(run)]  # two sessions, one run id
     assert sorted(steps) == sorted(set(steps))  # every step once
     history = {int(row["_step"]): row for row in wandb_history(run)}
