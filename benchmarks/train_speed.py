@@ -97,7 +97,7 @@ def synthetic_batches(data: SimpleNamespace, action_dim: int, batch_size: int,
             action=torch.rand(batch_size, action_dim, generator=g, device=device) * 2 - 1,
             next_obs=data.observations[row],
             next_action=torch.rand(batch_size, action_dim, generator=g, device=device) * 2 - 1,
-            index=row,  # one task's rewards, for the single-task references (per_task)
+            index=row,  # one task's rewards, for the single-task references
             reward=torch.rand(batch_size, 1, generator=g, device=device)))
     return batches
 

@@ -72,7 +72,7 @@ def make_batch(n: int = 32, seed: int = 0, dataset: FakeData | None = None) -> B
                  action=torch.rand(n, ACTION_DIM, generator=g) * 2 - 1,
                  next_obs=dataset.observations[row],
                  next_action=torch.rand(n, ACTION_DIM, generator=g) * 2 - 1,
-                 index=row, reward=torch.rand(n, 1, generator=g))  # one task's (per_task)
+                 index=row, reward=torch.rand(n, 1, generator=g))  # one task's rewards
 
 
 def roundtrip(state: dict) -> dict:

@@ -23,7 +23,8 @@ import yaml
 
 from zsrl_bench.core.config import to_dict
 from zsrl_bench.records.runs import RunRecord
-from zsrl_bench.training.trainer import TrainConfig, summarize
+from zsrl_bench.training.summary import summarize
+from zsrl_bench.training.trainer import TrainConfig
 
 DOMAIN_TASKS = {"walker": ("stand", "walk", "run", "flip"),
                 "quadruped": ("stand", "walk", "run", "jump"),

@@ -26,6 +26,7 @@ from tests.agent_checks import (  # noqa: F401 (fixture)
 )
 from tests.test_contract import tiny_agent
 from zsrl_bench.agents import registry
+from zsrl_bench.agents.protocol import TaskContext
 from zsrl_bench.training.compiled import compiled_update
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -62,8 +63,9 @@ def compare_compiled(name: str, backend: str) -> dict[str, float | bool]:
     rewards = torch.rand(len(probe), generator=torch.Generator().manual_seed(5))
     outputs = []
     for agent in (eager, compiled):
-        z = (agent.z_for_task(agent.tasks[0]) if agent.per_task
-             else agent.infer_z_from_rewards(probe.next_obs, rewards))
+        z = agent.infer_z(TaskContext(agent.tasks[0], "task") if "task" in agent.contexts
+                          else TaskContext("probe", "rewards", next_obs=probe.next_obs,
+                                           rewards=rewards))
         outputs.append((z, agent.act(probe.obs, z.expand(len(probe), -1))))
     (z_a, act_a), (z_b, act_b) = outputs
     params = [(p.detach(), q.detach()) for p, q in zip(eager.model.parameters(),

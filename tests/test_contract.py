@@ -29,7 +29,7 @@ from tests.agent_checks import (
 from tests.readme_method import readme_method, registered_readme_method
 from zsrl_bench import cli
 from zsrl_bench.agents import registry
-from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.agents.protocol import Agent, MethodConfig, TaskContext
 
 pytestmark = pytest.mark.usefixtures("one_thread", "readme_method_registered")
 # the README's add-a-method example is held to the same contract, saved as a file
@@ -59,9 +59,10 @@ def tiny_agent(name: str, seed: int, stats: bool = True) -> Agent:
 
 def task_z(agent: Agent, batch) -> torch.Tensor:
     """z [d] for one task: inferred from rewards, or (a single-task reference) named."""
-    if agent.per_task:
-        return agent.z_for_task(agent.tasks[0])
-    return agent.infer_z_from_rewards(batch.next_obs, torch.rand(len(batch)))
+    if "task" in agent.contexts:
+        return agent.infer_z(TaskContext(agent.tasks[0], "task"))
+    return agent.infer_z(TaskContext("probe", "rewards", next_obs=batch.next_obs,
+                                     rewards=torch.rand(len(batch))))
 
 
 def test_every_method_declares_the_contract():
@@ -219,7 +220,7 @@ def test_trains_and_evaluates_on_a_goal_conditioned_domain(name, kitchen_root: P
                      "source=minari", *preset, "steps=2", "eval_every=2", "log_every=2",
                      "eval_episodes=1", "progress=false", f"run_dir={run}",
                      f"data_root={kitchen_root}"])
-    if registry.get(name).agent_cls.per_task:  # trains on task rewards: refused in one line
+    if "task" in registry.get(name).agent_cls.contexts:  # trains on task rewards: refused
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and "tasks are goals without them" in err[-1]
         return

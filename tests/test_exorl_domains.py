@@ -205,8 +205,8 @@ def test_maze_z_from_the_goal_state_is_an_option(collected: Path, tmp_path: Path
                       z_from_goal=True)
     trainer = Trainer(cfg)
     trainer.setup()
-    assert trainer.reward_sets == {}
-    goal = trainer.goals["reach_top_right"]
+    assert trainer.contexts.reward_sets == {}
+    goal = trainer.contexts.goals["reach_top_right"]
     assert goal.tolist() == pytest.approx([0.15, 0.15, 0.0, 0.0])
     z = trainer.infer_z()["reach_top_right"]
     assert torch.equal(z, trainer.agent.infer_z_from_goal(goal))

@@ -310,10 +310,10 @@ def test_kitchen_trainer_uses_goals_not_reward_sets(tmp_path: Path) -> None:
                                   source="minari", preset="tiny", data_root=str(tmp_path),
                                   run_dir=str(tmp_path / "run"), progress=False))
     trainer.setup()
-    assert trainer.tasks == ["partial"] and trainer.reward_sets == {}
+    assert trainer.tasks == ["partial"] and trainer.contexts.reward_sets == {}
     reference = trainer.dataset.raw.observations[0]
-    np.testing.assert_array_equal(trainer.goals["partial"].numpy(),
+    np.testing.assert_array_equal(trainer.contexts.goals["partial"].numpy(),
                                   kitchen.goal_observation("partial", reference))
     z = trainer.infer_z()["partial"]
-    expected = trainer.agent.infer_z_from_goal(trainer.goals["partial"])
+    expected = trainer.agent.infer_z_from_goal(trainer.contexts.goals["partial"])
     assert torch.allclose(z, expected) and z.norm() == pytest.approx(8 ** 0.5, rel=1e-5)

@@ -158,7 +158,7 @@ def test_reward_set_is_drawn_from_the_run_seed_unless_fixed(collected_root: Path
     def observations(**values) -> torch.Tensor:
         trainer = Trainer(_config(collected_root, tmp_path / "run", **values))
         trainer.setup()
-        return trainer.reward_sets["stand"][0]
+        return trainer.contexts.reward_sets["stand"][0]
 
     assert not torch.equal(observations(seed=1), observations(seed=2))
     assert torch.equal(observations(seed=1, reward_set_seed=0),
@@ -203,9 +203,9 @@ def test_hilp_redraws_its_reward_set_at_every_evaluation(collected_root: Path,
     def draws(**values) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         trainer = Trainer(_config(collected_root, tmp_path / "run", **values))
         trainer.setup()
-        first = trainer.reward_sets_at(10)["stand"][0].clone()
-        second = trainer.reward_sets_at(20)["stand"][0].clone()
-        return first, second, trainer.reward_sets_at(10)["stand"][0]
+        first = trainer.contexts.reward_sets_at(10)["stand"][0].clone()
+        second = trainer.contexts.reward_sets_at(20)["stand"][0].clone()
+        return first, second, trainer.contexts.reward_sets_at(10)["stand"][0]
 
     first, second, again = draws(algorithm="hilp")
     assert not torch.equal(first, second) and torch.equal(first, again)

@@ -23,7 +23,7 @@ from zsrl_bench.data.collect import collect
 from zsrl_bench.data.relabel import PhysicsRewarder
 from zsrl_bench.training.trainer import TrainConfig, Trainer
 
-SINGLE_TASK = [n for n in registry.names() if registry.get(n).agent_cls.per_task]
+SINGLE_TASK = [n for n in registry.names() if "task" in registry.get(n).agent_cls.contexts]
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
@@ -51,7 +51,7 @@ def test_batches_carry_the_relabelled_rewards_of_the_run_tasks(name: str, walker
                                                                tmp_path: Path) -> None:
     trainer = Trainer(config(name, walker_root, tmp_path / "run"))
     trainer.setup()
-    assert trainer.reward_sets == {}  # nothing inferred: z names the task
+    assert trainer.contexts.reward_sets == {}  # nothing inferred: z names the task
     physics = trainer.dataset.raw.physics
     expected = PhysicsRewarder("walker")(physics, ["walk", "stand"])
     rewards = trainer.dataset.rewards.numpy()

@@ -15,7 +15,8 @@ from tests.agent_checks import interrupt_at_update
 from zsrl_bench import cli
 from zsrl_bench.data.collect import collect
 from zsrl_bench.records.runs import RunRecord
-from zsrl_bench.training.trainer import TrainConfig, Trainer, summarize
+from zsrl_bench.training.summary import summarize
+from zsrl_bench.training.trainer import TrainConfig, Trainer
 
 
 @pytest.fixture(scope="module")

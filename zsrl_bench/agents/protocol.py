@@ -14,7 +14,7 @@ from __future__ import annotations
 import abc
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, TypeVar
+from typing import Any, ClassVar, Literal, Protocol, TypeVar
 
 import torch
 from torch import nn
@@ -48,6 +48,29 @@ class MethodConfig:
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
         """Per-run defaults for (domain, dataset, regime ``full``/``100k``); none by default."""
         return {}
+
+
+#: the kinds of task context: labelled samples, a goal observation, or the task's name alone
+ContextKind = Literal["rewards", "goal", "task"]
+CONTEXT_KINDS: tuple[str, ...] = ("rewards", "goal", "task")
+
+
+@dataclass(frozen=True)
+class TaskContext:
+    """What one evaluation task gives a method to get its z from, resolved once by the trainer.
+
+    - ``rewards``: ``next_obs`` [n, o] of dataset transitions with their task ``rewards`` [n]
+      (the task's reward-inference set; DMC tasks);
+    - ``goal``: a ``goal`` observation [o] (goal domains, or ``z_from_goal=true``);
+    - ``task``: the task's name alone, for a learner trained on that task's rewards (the
+      single-task references).
+    """
+
+    task: str
+    kind: ContextKind
+    next_obs: torch.Tensor | None = None
+    rewards: torch.Tensor | None = None
+    goal: torch.Tensor | None = None
 
 
 def build_seeded(seed: int, build: Callable[[], M]) -> M:
@@ -114,17 +137,16 @@ class Agent(abc.ABC):
 
     model: nn.Module
     z_dim: int
+    #: the task contexts (:class:`TaskContext` kinds) this method gets z from, through
+    #: :meth:`infer_z`; the trainer gives a task the domain's own kind (``goal`` on a goal
+    #: domain or with ``z_from_goal``, else ``rewards``) when the method takes it, else ``task``.
+    #: A method that takes ``task`` is a single-task learner
+    #: (:class:`~zsrl_bench.agents.single_task.SingleTaskAgent`): built with the run's tasks and
+    #: trained on their rewards.
+    contexts: ClassVar[tuple[str, ...]] = ("rewards", "goal")
     #: True when the z of a goal depends on the current state (HILP, SF: phi(g) - phi(s)); the
     #: evaluator then calls :meth:`infer_z_from_goal_at` at every step of a goal task
     goal_z_per_step: ClassVar[bool] = False
-    #: True for a single-task reference (CQL, TD3, TD3+BC): it is built with the run's tasks,
-    #: ``Agent(cfg, obs_dim, action_dim, device, seed, tasks=[...])``, trains one learner per
-    #: task on that task's rewards (``Batch.reward`` [N, T], the tasks' order), and acts for a
-    #: task given :meth:`z_for_task`; no reward set is drawn for it
-    per_task: ClassVar[bool] = False
-    #: True when :meth:`prepare` computes ``dataset.statistics()`` (a copy of the observations:
-    #: the launcher's memory estimate budgets it per worker for such methods only)
-    prepare_copies_observations: ClassVar[bool] = False
 
     def __init__(self, cfg: Any, obs_dim: int, action_dim: int, device: str | torch.device,
                  seed: int, z_dim: int | None = None) -> None:
@@ -156,6 +178,22 @@ class Agent(abc.ABC):
         happens inside the update; the trainer converts them with ``float()`` only at log steps.
         """
 
+    def infer_z(self, context: TaskContext) -> torch.Tensor:
+        """z [d] for one task from its context: labelled samples (:meth:`infer_z_from_rewards`)
+        or a goal (:meth:`infer_z_from_goal`). The trainer, ``zsrl eval`` and the exported
+        policy get every z here."""
+        if context.kind not in self.contexts:
+            raise ValueError(f"{type(self).__name__} gets z from {', '.join(self.contexts)} "
+                             f"contexts, not from a {context.kind} context (task "
+                             f"{context.task!r})")
+        if context.kind == "rewards" and context.next_obs is not None \
+                and context.rewards is not None:
+            return self.infer_z_from_rewards(context.next_obs, context.rewards)
+        if context.kind == "goal" and context.goal is not None:
+            return self.infer_z_from_goal(context.goal)
+        raise ValueError(f"task {context.task!r}: a {context.kind} context without its "
+                         f"{'samples' if context.kind == 'rewards' else context.kind}")
+
     # The defaults delegate to the inference model, which most methods give these methods.
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
@@ -166,10 +204,6 @@ class Agent(abc.ABC):
     def infer_z_from_goal(self, goal_obs: torch.Tensor) -> torch.Tensor:
         """z for reaching a goal: goal_obs [o] -> z [d]."""
         return self.model.infer_z_from_goal(goal_obs)
-
-    def z_for_task(self, task: str) -> torch.Tensor:
-        """A single-task reference's z for one of its tasks (``per_task``): which learner acts."""
-        raise NotImplementedError(f"{type(self).__name__} infers z; only per_task agents name it")
 
     @torch.no_grad()
     def infer_z_from_goal_at(self, obs: torch.Tensor, goal_obs: torch.Tensor) -> torch.Tensor:

@@ -105,6 +105,16 @@ def get(name: str) -> AlgorithmSpec:
     return _REGISTRY[name]
 
 
+def build_agent(name: str, cfg: MethodConfig, obs_dim: int, action_dim: int,
+                device: str | Any, seed: int, tasks: list[str]) -> Agent:
+    """``name``'s agent for a run whose tasks are ``tasks``: a learner that takes the ``task``
+    context (a single-task reference) is built with them, every other with its five arguments
+    (:class:`~zsrl_bench.agents.protocol.Agent`)."""
+    agent_cls = get(name).agent_cls
+    extra = {"tasks": list(tasks)} if "task" in agent_cls.contexts else {}
+    return agent_cls(cfg, obs_dim, action_dim, device, seed, **extra)
+
+
 def method_layers(name: str, domain: str, dataset: str, regime: str,
                   preset: str | None) -> list[dict[str, Any]]:
     """The layers between a method's field defaults and ``agent.*`` overrides: its per-run

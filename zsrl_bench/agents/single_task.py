@@ -18,7 +18,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from zsrl_bench.agents.protocol import Agent
+from zsrl_bench.agents.protocol import Agent, TaskContext
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.batch import Batch
 
@@ -41,10 +41,14 @@ class TaskPolicies(nn.Module):
 
 
 class SingleTaskAgent(Agent):
-    """Base of a single-task reference: built with the run's ``tasks``; subclasses build their
-    per-task networks and implement ``update`` on ``batch.reward[:, t]`` for each task t."""
+    """Base of a single-task reference, the second kind of learner: it takes the ``task``
+    context only (:attr:`Agent.contexts`), so the trainer builds it with the run's ``tasks``,
+    ``Agent(cfg, obs_dim, action_dim, device, seed, tasks=[...])``, trains it on batches that
+    carry those tasks' rewards (``Batch.reward`` [N, T], the tasks' order) and draws no reward
+    set for it. Subclasses build their per-task networks and implement ``update`` on
+    ``batch.reward[:, t]`` for each task t; z is the task's one-hot (:meth:`z_for_task`)."""
 
-    per_task = True
+    contexts = ("task",)
 
     def __init__(self, cfg: Any, obs_dim: int, action_dim: int, device: str | torch.device,
                  seed: int, tasks: Sequence[str] = ("task",)) -> None:
@@ -57,6 +61,12 @@ class SingleTaskAgent(Agent):
             raise ValueError(f"task {task!r} was not trained; this run trained "
                              f"{', '.join(self.tasks)}")
         return torch.eye(len(self.tasks), device=self.device)[self.tasks.index(task)]
+
+    def infer_z(self, context: TaskContext) -> torch.Tensor:
+        """The one-hot [T] of the context's task (``task`` contexts only)."""
+        if context.kind != "task":
+            return super().infer_z(context)  # the one-line refusal
+        return self.z_for_task(context.task)
 
     @torch.no_grad()
     def infer_z_from_rewards(self, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:

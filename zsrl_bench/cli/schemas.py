@@ -125,7 +125,7 @@ def run_train(cmd: TrainCommand) -> None:
 def run_eval(cfg: EvalConfig) -> None:
     if cfg.video:
         offscreen_gl_default()
-    from zsrl_bench.training.trainer import run_eval as evaluate
+    from zsrl_bench.training.reevaluate import run_eval as evaluate
 
     evaluate(cfg)
 

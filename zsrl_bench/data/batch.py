@@ -21,7 +21,7 @@ class Batch:
         index: [N] int64 row of each transition in the dataset (for goal samplers that need
             episode structure, e.g. HILP's future-state goals).
         reward: [N, T] float32 rewards r(s_{t+1}) of the run's T tasks, in the run's task order,
-            for single-task methods (``Agent.per_task``); None for reward-free methods.
+            for single-task methods (a learner of ``task`` contexts); None for reward-free methods.
     """
 
     obs: torch.Tensor

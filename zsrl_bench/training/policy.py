@@ -22,7 +22,8 @@ import torch
 
 from zsrl_bench.envs.custom_reward import CustomReward, as_reward
 from zsrl_bench.training.evaluate import evaluate
-from zsrl_bench.training.trainer import Trainer, saved_train_config
+from zsrl_bench.training.reevaluate import saved_train_config
+from zsrl_bench.training.trainer import Trainer
 
 RewardLike = str | Callable[..., Any] | CustomReward
 
@@ -50,7 +51,7 @@ class ZeroShotPolicy:
             cfg.data_root = data_root
         trainer = Trainer(cfg)
         trainer.setup()
-        return cls(trainer, trainer._load_checkpoint())
+        return cls(trainer, trainer.restore())
 
     def infer_z(self, reward: RewardLike | None = None, *, observations: Any = None,
                 rewards: Any = None, goal: Any = None) -> torch.Tensor:
@@ -62,7 +63,7 @@ class ZeroShotPolicy:
         if sum(given) != 1:
             raise ValueError("give one of reward=, observations= with rewards=, or goal=")
         if reward is not None:
-            return self.trainer.infer_z_from_reward(as_reward(reward))
+            return self.agent.infer_z(self.trainer.contexts.for_reward(as_reward(reward)))
         if goal is not None:
             return self.agent.infer_z_from_goal(self._tensor(goal))
         if observations is None or rewards is None:

@@ -1,0 +1,113 @@
+"""``zsrl eval``: a run's latest checkpoint evaluated again, on its tasks, a subset of them, or
+a user's reward function; writes <run_dir>/reeval/[<key>/]step_<N>.csv (and videos)."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from omegaconf import OmegaConf
+
+from zsrl_bench.core.config import build, check_counts
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.envs import get_domain
+from zsrl_bench.envs.custom_reward import load_reward
+from zsrl_bench.records.runs import EVAL_COLUMNS, RunRecord, with_legacy_values
+from zsrl_bench.training.config import EvalConfig, TrainConfig, check_device, check_threads
+from zsrl_bench.training.evaluate import TaskResult, evaluate
+from zsrl_bench.training.task_contexts import context_kind
+from zsrl_bench.training.trainer import Trainer, run_tasks
+
+
+def saved_train_config(run_dir: str | os.PathLike) -> TrainConfig:
+    """The training options a run directory with a checkpoint was trained with (its
+    config.yaml), pointed at that directory; no checkpoint is a one-line error."""
+    record = RunRecord(run_dir)
+    if not str(run_dir) or not record.checkpoint_path.is_file():
+        raise UserError(f"no checkpoint at {record.checkpoint_path}; pass run_dir= of a run "
+                        f"trained with `zsrl train`")
+    saved = OmegaConf.to_container(OmegaConf.load(record.config_path)["train"])
+    train_cfg = build(TrainConfig, with_legacy_values(saved), context=str(record.config_path))
+    train_cfg.run_dir = str(record.path)
+    return train_cfg
+
+
+def _check_trained_tasks(cfg: EvalConfig, algorithm: str, trained: list[str]) -> None:
+    """A learner of task contexts acts only for the tasks it trained; a user's reward needs z."""
+    if cfg.reward:
+        raise UserError(f"reward={cfg.reward}: {algorithm} is a single-task reference; it acts "
+                        f"for the tasks it trained ({', '.join(trained)}) and infers no z from a "
+                        f"reward; evaluate a zero-shot method's run instead")
+    unknown = [task for task in cfg.tasks or [] if task not in trained]
+    if unknown:
+        raise UserError(f"tasks={unknown}: {algorithm} at {cfg.run_dir} trained a learner for "
+                        f"{', '.join(trained)} only; pass a subset of those (tasks=[...])")
+
+
+def run_eval(cfg: EvalConfig) -> None:
+    """Re-evaluate a run's latest checkpoint; writes <run_dir>/reeval/step_<N>.csv."""
+    check_counts(cfg, ("eval_episodes", "eval_workers"))
+    check_threads(cfg, ("eval_workers",))
+    check_device(cfg.device)
+    record = RunRecord(cfg.run_dir)
+    train_cfg = saved_train_config(cfg.run_dir)
+    for key in ("eval_episodes", "device", "data_root"):
+        if getattr(cfg, key) is not None:
+            setattr(train_cfg, key, getattr(cfg, key))
+    trained = run_tasks(train_cfg)
+    by_task_name = context_kind(train_cfg) == "task"
+    if by_task_name:  # its checkpoint holds one learner per trained task: build with all of them
+        _check_trained_tasks(cfg, train_cfg.algorithm, trained)
+    elif cfg.tasks:
+        train_cfg.tasks = cfg.tasks
+    reward = load_reward(cfg.reward) if cfg.reward else None
+    if reward is not None:
+        train_cfg.tasks = [train_cfg.tasks[0] if train_cfg.tasks else
+                           get_domain(train_cfg.domain).spec.tasks[0]]
+    trainer = Trainer(train_cfg)
+    trainer.setup()
+    step = trainer.restore()
+    # outputs keyed by what distinguishes them: the reward's file, a task set of its own
+    folder = record.path / "reeval"
+    video_dir = record.path / "videos"
+    label = None
+    if reward is None:
+        contexts = trainer.contexts.at(step)
+        if by_task_name and cfg.tasks:
+            contexts = {task: contexts[task] for task in cfg.tasks}
+        if list(contexts) != trained:
+            key = "tasks-" + "+".join(contexts)
+            folder, video_dir = folder / key, video_dir / key
+    else:
+        contexts = {trainer.tasks[0]: trainer.contexts.for_reward(reward)}
+        label = reward.label
+        folder, video_dir = folder / f"reward_{reward.key}", video_dir / f"reward_{reward.key}"
+    z_by_task = {task: trainer.agent.infer_z(context) for task, context in contexts.items()}
+    goals = {t: c.goal for t, c in contexts.items() if c.goal is not None} or None
+    out = folder / f"step_{step}.csv"
+    envs = trainer.make_eval_envs(list(z_by_task), train_cfg.eval_episodes, cfg.eval_workers)
+    # a task of the run keeps its episode seeds (its index in the run's tasks), as in eval.csv
+    index = {task: trained.index(task) for task in z_by_task if task in trained}
+    results = evaluate(trainer.agent, train_cfg.domain, z_by_task, train_cfg.eval_episodes,
+                       train_cfg.seed, step, trainer.device, goal_by_task=goals, envs=envs,
+                       reward=reward, task_index=index if reward is None else None)
+    if label is not None:  # the user's reward, in the environment of the task it ran in
+        results = [TaskResult(label, r.returns) for r in results]
+    rows = [{"step": step, "task": r.task, "episode": e, "return": v}
+            for r in results for e, v in enumerate(r.returns)]
+    record.write_rows(out, rows, list(EVAL_COLUMNS))
+    where = f" with reward={cfg.reward} (environment of {trainer.tasks[0]})" if reward else ""
+    print(f"re-evaluated {record.path} at step {step}{where} -> {out}")
+    if cfg.video:
+        from zsrl_bench.training.video import NoOffscreenGL, record_videos  # Pillow, GL
+
+        try:
+            videos = record_videos(trainer.agent, train_cfg.domain, z_by_task, train_cfg.seed,
+                                   step, trainer.device, video_dir / f"step_{step}",
+                                   goal_by_task=goals, reward_of=trainer.reward_of,
+                                   scale_actions=not train_cfg.replicate_unscaled_actions)
+            print(f"videos: {', '.join(str(p) for p in videos.values())}")
+        except NoOffscreenGL as err:  # the evaluation above is written: say so, exit 0
+            print(f"zsrl eval: {err}", file=sys.stderr)
+    for r in results:
+        print(f"  {r.task:<20s} IQM {r.iqm:8.1f}  mean {r.mean:8.1f}  ({len(r.returns)} episodes)")
