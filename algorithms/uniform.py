@@ -27,6 +27,8 @@ class UniformConfig(MethodConfig):
 
 @register("uniform", UniformConfig, "Uniform random actions in [-1, 1] (the floor)", floor=True)
 class UniformAgent(Agent):
+    acting_generators = ("generator",)  # act() draws its actions from it
+
     def __init__(self, cfg: UniformConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
         super().__init__(cfg, obs_dim, action_dim, device, seed)

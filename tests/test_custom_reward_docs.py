@@ -62,3 +62,21 @@ def test_the_python_api_example_runs(rewards_module: Path) -> None:
                           env={"PYTHONPATH": f"{ROOT}:{rewards_module}", "PATH": "/usr/bin"})
     assert done.returncode == 0, done.stderr
     assert "z has norm" in done.stdout and "returns [" in done.stdout
+
+
+def test_the_export_example_runs_as_printed(rewards_module: Path) -> None:
+    """docs/api.md's `zsrl export` line, then its from_pretrained block, in that folder."""
+    assert tiny_walker_run(rewards_module).is_dir()
+    page = (ROOT / "docs" / "api.md").read_text()
+    line = re.search(r"^zsrl export .*$", page, re.M)
+    assert line, "docs/api.md lost its zsrl export line"
+    env = {"PYTHONPATH": f"{ROOT}:{rewards_module}", "PATH": "/usr/bin"}
+    exported = subprocess.run([sys.executable, "-m", "zsrl_bench.cli",
+                               *line.group(0).split()[1:]], cwd=rewards_module, text=True,
+                              capture_output=True, timeout=300, env=env)
+    assert exported.returncode == 0, exported.stderr
+    block = next(b for b in BLOCKS if "from_pretrained" in b)
+    done = subprocess.run([sys.executable, "-c", block], cwd=rewards_module, text=True,
+                          capture_output=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("fb ") and "action [" in done.stdout

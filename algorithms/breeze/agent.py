@@ -498,6 +498,7 @@ class BreezeAgent(Agent):
 
     # ------------------------------------------------------------ checkpoints
 
+    acting_generators = ("act_generator",)  # act() samples candidate actions
     state_attributes = ("model", "online_policy", "value_net", "target_forward",
                         "target_backward", "fb_optimizer", "value_optimizer", "policy_optimizer")
 

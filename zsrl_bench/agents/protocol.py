@@ -232,6 +232,26 @@ class Agent(abc.ABC):
     #: names of attributes with a ``state_dict`` (modules, targets, optimizers, schedulers) that
     #: together with ``self.generator`` (when present) make up the agent's whole training state
     state_attributes: tuple[str, ...] = ()
+    #: the generators :meth:`act` draws from (BREEZE: ``act_generator``; uniform: ``generator``),
+    #: saved with the model by :meth:`policy_state` so an exported policy acts as its checkpoint
+    acting_generators: tuple[str, ...] = ()
+
+    def policy_state(self) -> dict[str, torch.Tensor]:
+        """What inferring z and acting need, as named CPU tensors (an exported model's
+        ``model.safetensors``): ``model.<key>`` for the inference model's state dict and
+        ``generator.<name>`` for each of :attr:`acting_generators`."""
+        state = {f"model.{k}": v.detach().to("cpu").contiguous().clone()
+                 for k, v in self.model.state_dict().items()}
+        for name in self.acting_generators:
+            state[f"generator.{name}"] = getattr(self, name).get_state().clone()
+        return state
+
+    def load_policy_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Load what :meth:`policy_state` saved (every model key must be there)."""
+        self.model.load_state_dict({k.removeprefix("model."): v for k, v in state.items()
+                                    if k.startswith("model.")})
+        for name in self.acting_generators:
+            restore_generator(getattr(self, name), state[f"generator.{name}"])
 
     def state_dict(self) -> dict[str, Any]:
         """All training state: every ``state_attributes`` entry and the generator's state."""

@@ -40,6 +40,7 @@ from zsrl_bench.core.offscreen_gl import offscreen_gl_default
 from zsrl_bench.launch.grid import SlurmSpec
 from zsrl_bench.training.config import (
     EvalConfig,
+    ExportConfig,
     TrainConfig,
     check_threads,
     check_train_config,
@@ -130,6 +131,12 @@ def run_eval(cfg: EvalConfig) -> None:
     evaluate(cfg)
 
 
+def run_export(cfg: ExportConfig) -> None:
+    from zsrl_bench.training.export import export_run  # torch and the methods
+
+    export_run(cfg)
+
+
 # the one command table: name -> help, runner, option schema (the order of `zsrl --help`)
 COMMANDS: dict[str, Command] = {
     "download": Command("download ExORL zips or Minari datasets into the data root",
@@ -147,6 +154,9 @@ COMMANDS: dict[str, Command] = {
                             options=_algorithms, layer=_agent_layer, layer_keys=("agent",))),
     "eval": Command("re-evaluate a run's latest checkpoint", run_eval,
                     Schema("eval", EvalConfig)),
+    "export": Command("write a run's latest checkpoint as a model folder (config.json, "
+                      "model.safetensors, README.md)", run_export,
+                      Schema("export", ExportConfig)),
     "grid": Command("run a grid of cells (local workers or Slurm)", run_grid,
                     Schema("grid", GridConfig, layer=grid_layer, layer_keys=("slurm",))),
     "status": Command("show a grid's cells: finished/running/failed", run_status,

@@ -147,6 +147,16 @@ class EvalConfig:
                                 "MUJOCO_GL=egl or osmesa)")
 
 
+@dataclass
+class ExportConfig:
+    run_dir: str = option("", "a run directory with checkpoints/latest.pt")
+    out: str = option("", "the folder to write: config.json, model.safetensors, README.md")
+    overwrite: bool = option(False, "replace an existing out= folder (once the new one is "
+                                    "complete)")
+    device: str | None = option(None, "cpu | cuda | cuda:N to load the run on; default: the "
+                                      "run's")
+
+
 # options that count something: each must be >= 1 (None allowed where the field is optional)
 COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size",
           "checkpoint_every", "subsample", "max_episodes", "eval_workers", "threads")

@@ -1,4 +1,4 @@
-"""A trained run as a zero-shot policy, from Python: load it, infer z for any task, act.
+"""A trained policy from Python: load it, infer z for any task, act.
 
     policy = ZeroShotPolicy.load("results/runs/walker/local-random/full/fb/seed_0")
     z = policy.infer_z(reward=my_reward)                  # f(physics) or f(obs, action, next_obs)
@@ -7,8 +7,11 @@
     action = policy.act(obs, z)                           # obs [o] or [E, o] -> [a] or [E, a]
     returns = policy.evaluate(z, reward=my_reward)        # episodes in the run's domain
 
-The same run, checkpoint and inference the trainer and ``zsrl eval`` use (the run's dataset is
-loaded, for the reward-labelled samples).
+    policy = ZeroShotPolicy.from_pretrained("exports/fb_walker")  # a `zsrl export` folder
+
+``load`` uses the trainer's checkpoint, inference and dataset (the reward-labelled rows that
+``reward=`` labels); ``from_pretrained`` needs only the exported folder and the method's code:
+give it samples or a goal (or, for a single-task reference, a task name).
 """
 
 from __future__ import annotations
@@ -20,29 +23,40 @@ from typing import Any
 import numpy as np
 import torch
 
+from zsrl_bench.agents.protocol import Agent, TaskContext
 from zsrl_bench.envs.custom_reward import CustomReward, as_reward
 from zsrl_bench.training.evaluate import evaluate
-from zsrl_bench.training.reevaluate import saved_train_config
-from zsrl_bench.training.trainer import Trainer
 
 RewardLike = str | Callable[..., Any] | CustomReward
 
 
 class ZeroShotPolicy:
-    """A run's latest checkpoint with its dataset: ``infer_z`` for a new task, ``act``."""
+    """An agent at a trained step: ``infer_z`` for a task, ``act``, ``evaluate``.
 
-    def __init__(self, trainer: Trainer, step: int):
-        self.trainer = trainer
-        self.agent = trainer.agent
-        self.step = step  # the updates the checkpoint holds
-        self.domain = trainer.cfg.domain
-        self.device = trainer.device
+    ``reward_context``: the reward context of a user's reward function (a run loaded with its
+    dataset); None for an exported model, which has no rows to label.
+    """
+
+    def __init__(self, agent: Agent, domain: str, step: int, tasks: list[str], obs_dim: int,
+                 reward_context: Callable[[CustomReward], TaskContext] | None = None):
+        self.agent = agent
+        self.domain = domain
+        self.step = step  # the updates the weights hold
+        self.tasks = list(tasks)
+        self._obs_dim = obs_dim
+        self.device = agent.device
+        self._reward_context = reward_context
+        #: an exported model's config.json (its scores and provenance); {} for a loaded run
+        self.config: dict[str, Any] = {}
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, device: str | None = None,
              data_root: str | None = None) -> ZeroShotPolicy:
         """The run in ``run_dir`` at its latest checkpoint (on ``device``; its dataset from
         ``data_root``, default: where it was trained from)."""
+        from zsrl_bench.training.reevaluate import saved_train_config
+        from zsrl_bench.training.trainer import Trainer  # the dataset and the reward sets
+
         cfg = saved_train_config(run_dir)
         cfg.progress = False
         if device is not None:
@@ -51,21 +65,42 @@ class ZeroShotPolicy:
             cfg.data_root = data_root
         trainer = Trainer(cfg)
         trainer.setup()
-        return cls(trainer, trainer.restore())
+        step = trainer.restore()
+        return cls(trainer.agent, cfg.domain, step, trainer.tasks, trainer.dataset.obs_dim,
+                   trainer.contexts.for_reward)
+
+    @classmethod
+    def from_pretrained(cls, folder: str | os.PathLike, device: str = "cpu") -> ZeroShotPolicy:
+        """An exported model folder (``zsrl export``: config.json, model.safetensors), without
+        the trainer or the run's dataset; on ``device``."""
+        from zsrl_bench.training.pretrained import load_agent
+
+        agent, config = load_agent(folder, device)
+        policy = cls(agent, config["domain"], int(config["step"]), list(config["tasks"]),
+                     int(config["obs_dim"]))
+        policy.config = config  # what the folder says about itself (scores, provenance)
+        return policy
 
     def infer_z(self, reward: RewardLike | None = None, *, observations: Any = None,
-                rewards: Any = None, goal: Any = None) -> torch.Tensor:
+                rewards: Any = None, goal: Any = None, task: str | None = None) -> torch.Tensor:
         """z [d] from exactly one of: a reward function (labels the run's reward-inference
-        rows, as ``zsrl eval reward=``), labelled samples (``observations`` [n, o] of the
-        rewarded states with ``rewards`` [n]), or a ``goal`` observation [o]."""
+        rows, as ``zsrl eval reward=``; a run loaded with ``load``), labelled samples
+        (``observations`` [n, o] of the rewarded states with ``rewards`` [n]), a ``goal``
+        observation [o], or the name of a ``task`` a single-task reference trained."""
         given = [reward is not None, observations is not None or rewards is not None,
-                 goal is not None]
+                 goal is not None, task is not None]
         if sum(given) != 1:
-            raise ValueError("give one of reward=, observations= with rewards=, or goal=")
+            raise ValueError("give one of reward=, observations= with rewards=, goal= or task=")
         if reward is not None:
-            return self.agent.infer_z(self.trainer.contexts.for_reward(as_reward(reward)))
+            if self._reward_context is None:
+                raise ValueError("an exported policy has no dataset rows to label with reward=: "
+                                 "pass observations= and rewards= (samples your reward "
+                                 "labelled), or ZeroShotPolicy.load(run_dir)")
+            return self.agent.infer_z(self._reward_context(as_reward(reward)))
+        if task is not None:
+            return self.agent.infer_z(TaskContext(task, "task"))
         if goal is not None:
-            return self.agent.infer_z_from_goal(self._tensor(goal))
+            return self.agent.infer_z(TaskContext("goal", "goal", goal=self._tensor(goal)))
         if observations is None or rewards is None:
             raise ValueError("observations= and rewards= go together")
         obs, values = self._tensor(observations), self._tensor(rewards).reshape(-1)
@@ -73,12 +108,13 @@ class ZeroShotPolicy:
             raise ValueError(f"observations {tuple(obs.shape)} and rewards "
                              f"{tuple(values.shape)}: expected [n, {self.obs_dim}] and [n] "
                              f"({self.domain}'s observations)")
-        return self.agent.infer_z_from_rewards(obs, values)
+        return self.agent.infer_z(TaskContext("samples", "rewards", next_obs=obs,
+                                              rewards=values))
 
     @property
     def obs_dim(self) -> int:
         """The width o of the observations the run trained on."""
-        return int(self.trainer.dataset.observations.shape[1])
+        return self._obs_dim
 
     @property
     def z_dim(self) -> int:
@@ -108,7 +144,7 @@ class ZeroShotPolicy:
                  task: str | None = None, seed: int = 0) -> list[float]:
         """Returns of ``episodes`` episodes acting with z, in the environment of ``task``
         (default: the run's first task), scored by ``reward`` (default: that task's reward)."""
-        task = task or self.trainer.tasks[0]
+        task = task or self.tasks[0]
         results = evaluate(self.agent, self.domain, {task: z.to(self.device)}, episodes, seed,
                            self.step, self.device,
                            reward=as_reward(reward) if reward is not None else None)

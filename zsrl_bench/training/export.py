@@ -1,0 +1,146 @@
+"""``zsrl export run_dir=... out=...``: a trained run's latest checkpoint as a model folder that
+loads alone (:mod:`zsrl_bench.training.pretrained`), ready to upload to the Hugging Face Hub.
+
+The folder is filled beside ``out`` and renamed into place when complete, so ``out`` never holds
+a partial export; an existing ``out`` is replaced only with ``overwrite=true``, and then only
+once the new folder is complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from zsrl_bench.core.atomic import atomic_dir
+from zsrl_bench.core.config import to_dict
+from zsrl_bench.core.errors import UserError
+from zsrl_bench.records.runs import RunRecord
+from zsrl_bench.training.config import ExportConfig, check_device, regime
+from zsrl_bench.training.pretrained import (
+    CARD_FILE,
+    CONFIG_FILE,
+    FORMAT,
+    FORMAT_VERSION,
+    WEIGHTS_FILE,
+)
+from zsrl_bench.training.reevaluate import saved_train_config
+from zsrl_bench.training.trainer import Trainer
+
+PROVENANCE = ("git_commit", "git_dirty", "git_diff_sha256", "packages", "device", "dataset_id",
+              "dataset_path", "dataset_size", "protocol", "started", "ended", "status")
+
+
+def _scores(final: dict[str, Any] | None) -> dict[str, Any]:
+    """final.json's last and best evaluations: {"last"|"best": {step, domain_score, tasks}}."""
+    out: dict[str, Any] = {}
+    for key in ("last", "best"):
+        entry = (final or {}).get(key)
+        if entry:
+            out[key] = {"step": entry["step"], "domain_score": entry["domain_score"],
+                        "tasks": {t: v["iqm"] for t, v in entry["tasks"].items()}}
+    return out
+
+
+def model_card(config: dict[str, Any], folder_name: str) -> str:
+    """README.md of an exported model: Hub metadata, then what it is, its scores, provenance
+    and how to load it."""
+    name, domain, dataset = config["algorithm"], config["domain"], config["dataset"]
+    tags = ["reinforcement-learning", "zero-shot-reinforcement-learning", "offline-rl",
+            "zsrl-bench", name, domain]
+    kind = config["context_kind"]
+    given = {"task": "the name of a trained task (one learner per task)",
+             "goal": "a goal observation",
+             "rewards": "reward-labelled samples of the domain"}[kind]
+    lines = ["---", "library_name: zsrl-bench", "tags:", *[f"- {t}" for t in tags], "---", "",
+             f"# {name} on {domain}/{dataset} ({config['regime']}), seed {config['seed']}", "",
+             f"A zero-shot RL policy trained offline by zsrl-bench: method `{name}`, domain "
+             f"`{domain}`, dataset `{dataset}` from source `{config['source']}`, "
+             f"{config['step']} updates. Its z for a task comes from {given}.", ""]
+    scores = config.get("scores") or {}
+    if scores:
+        tasks = list(next(iter(scores.values()))["tasks"])
+        lines += ["## Scores (IQM return over evaluation episodes)", "",
+                  "| evaluation | step | " + " | ".join(tasks) + " | domain score |",
+                  "|---|---" + "|---" * len(tasks) + "|---|"]
+        for key, entry in scores.items():
+            cells = " | ".join(f"{entry['tasks'][t]:.1f}" for t in tasks)
+            lines.append(f"| {key} | {entry['step']} | {cells} | {entry['domain_score']:.1f} |")
+        lines += ["", "best = the evaluation step with the highest domain score (selected by "
+                      "rollouts, optimistic); last = the final evaluation.", ""]
+    provenance = config.get("provenance") or {}
+    lines += ["## Provenance", ""]
+    for key in ("git_commit", "git_dirty", "dataset_id", "protocol", "device"):
+        if provenance.get(key) is not None:
+            lines.append(f"- {key}: `{provenance[key]}`")
+    packages = provenance.get("packages") or {}
+    if packages:
+        lines.append("- packages: " + ", ".join(f"{k} {v}" for k, v in sorted(packages.items())))
+    lines += ["- the method's resolved config and the run's training options: config.json", "",
+              "## How to load", "", "```python",
+              "from zsrl_bench.training.policy import ZeroShotPolicy", "",
+              f'policy = ZeroShotPolicy.from_pretrained("{folder_name}")']
+    if kind == "task":
+        lines.append(f'z = policy.infer_z(task="{config["tasks"][0]}")')
+    elif kind == "goal":
+        lines.append("z = policy.infer_z(goal=goal_obs)  # a goal observation [o]")
+    else:
+        lines.append("z = policy.infer_z(observations=next_obs, rewards=r)  # [n, o], [n]")
+    lines += ["action = policy.act(obs, z)  # obs [o] -> action [a] in [-1, 1]", "```", ""]
+    return "\n".join(lines)
+
+
+def export_run(cfg: ExportConfig) -> Path:
+    """Write the export of ``cfg.run_dir`` to ``cfg.out``; returns the folder."""
+    from safetensors.torch import save_file
+
+    check_device(cfg.device)
+    if not cfg.out:
+        raise UserError("out= is required: the folder to write the model to")
+    out = Path(cfg.out)
+    if out.exists() and not cfg.overwrite and (not out.is_dir() or any(out.iterdir())):
+        raise UserError(f"out={out} exists; choose another folder or pass overwrite=true to "
+                        f"replace it")
+    record = RunRecord(cfg.run_dir)
+    train_cfg = saved_train_config(cfg.run_dir)
+    train_cfg.progress = False
+    if cfg.device is not None:
+        train_cfg.device = cfg.device
+    trainer = Trainer(train_cfg)
+    trainer.setup()
+    step = trainer.restore()
+    meta = record.read_meta()
+    final = json.loads(record.final_path.read_text()) if record.final_path.is_file() else None
+    config = {"format": FORMAT, "format_version": FORMAT_VERSION,
+              "algorithm": train_cfg.algorithm, "method_config": to_dict(trainer.algo_cfg),
+              "obs_dim": trainer.dataset.obs_dim, "action_dim": trainer.dataset.action_dim,
+              "z_dim": int(trainer.agent.z_dim), "seed": train_cfg.seed,
+              "tasks": list(trainer.tasks), "context_kind": trainer.context_kind,
+              "domain": train_cfg.domain, "dataset": train_cfg.dataset,
+              "source": train_cfg.source, "regime": regime(train_cfg), "step": step,
+              "scores": _scores(final) if step == meta.get("step") else {},
+              "train": to_dict(train_cfg),
+              "provenance": {k: meta.get(k) for k in PROVENANCE if k in meta}}
+    config["train"].pop("run_dir", None)  # where it was trained: not part of the model
+    config["train"].pop("data_root", None)
+    tensors = trainer.agent.policy_state()
+    staged = out.parent / f".{out.name}.new"
+    shutil.rmtree(staged, ignore_errors=True)  # left by an export that was killed
+    with atomic_dir(staged) as tmp:
+        save_file(tensors, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2, sort_keys=True,
+                                                  default=str) + "\n")
+        (tmp / CARD_FILE).write_text(model_card(config, out.name))
+    if out.exists():  # overwrite=true: the old folder goes only once the new one is complete
+        old = out.parent / f".{out.name}.old"
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+        os.replace(staged, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(staged, out)
+    print(f"exported {record.path} at step {step} -> {out} ({CONFIG_FILE}, {WEIGHTS_FILE}, "
+          f"{CARD_FILE})")
+    return out
