@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from algorithms.td3 import DoubleQ
-from zsrl_bench.agents.protocol import MethodConfig, build_seeded
+from zsrl_bench.agents.protocol import MemoryCost, MethodConfig, build_seeded
 from zsrl_bench.agents.ranges import ANY, COUNT, POSITIVE, Range
 from zsrl_bench.agents.registry import register
 from zsrl_bench.agents.single_task import SingleTaskAgent, TaskPolicies
@@ -45,6 +45,10 @@ from zsrl_bench.nets.layers import mlp, polyak_update_
 
 @dataclass
 class CQLConfig(MethodConfig):
+    # peak RSS 666 MiB with one task; each further task adds its ~1.1 M parameters and their
+    # Adam state (~13 MiB)
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(0.7)
+
     batch_size: int = 1024
     hidden_dim: int = 1024  # critic_/actor_hidden_dimension
     hidden_layers: int = 2  # critic_/actor_hidden_layers

@@ -24,7 +24,7 @@ from torch import nn
 from zsrl_bench.agents import losses
 from zsrl_bench.agents.actor import deterministic_actor_step, policy_q
 from zsrl_bench.agents.launcher_defaults import maze_launcher_defaults
-from zsrl_bench.agents.protocol import Agent, MethodConfig, successor_diagnostics
+from zsrl_bench.agents.protocol import Agent, MemoryCost, MethodConfig, successor_diagnostics
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import (
@@ -40,6 +40,7 @@ from zsrl_bench.nets.layers import clamp_grads_, polyak_update_, sqrt_d_normaliz
 @dataclass
 class FBConfig(MethodConfig):
     """FB hyperparameters. Defaults: zero-shot-rl's ``agents/fb/config.yaml`` (the paper's runs)."""
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(0.8)  # peak RSS 766 MiB
 
     z_dim: int = 50  # dimension d of z and of the F / B outputs
     # widths of F's preprocessors phi(s,a) and phi(s,z); the last one is the embedding size

@@ -23,7 +23,8 @@ import torch
 from torch import nn
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
-from zsrl_bench.agents.protocol import TransitionData, build_seeded
+from zsrl_bench.agents.protocol import MemoryCost, TransitionData, build_seeded
+from zsrl_bench.agents.ranges import BELOW_ONE, DISCOUNT, PROBABILITY, RATE, Range
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.layers import mlp, orthogonal_init_, polyak_update_
@@ -60,6 +61,7 @@ class HILPConfig(SFConfig):
     for the run's domain before presets and ``agent.*`` overrides); the field defaults are the
     values of every domain but walker.
     """
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(0.7)
 
     psi_preprocessor_dims: tuple[int, ...] = (1024, 512)  # controllable_agent's preprocessors
     actor_preprocessor_dims: tuple[int, ...] = (1024, 512)
@@ -86,6 +88,9 @@ class HILPConfig(SFConfig):
     # seohongpark/HILP url_benchmark/train_offline.py: eval() calls _init_eval_meta, which
     # samples num_inference_steps transitions from the replay buffer, at every evaluation
     REDRAW_REWARD_SET: ClassVar[bool] = True
+    RANGES: ClassVar[dict[str, Range]] = {
+        "hilp_gamma": DISCOUNT, "phi_tau": RATE, "feature_mean_momentum": PROBABILITY,
+        "p_random_goal": PROBABILITY, "goal_future": BELOW_ONE}
     DOMAIN_DEFAULTS: ClassVar[dict[str, dict[str, Any]]] = {
         "walker": {"hilp_gamma": 0.96, "q_loss": False},
         "quadruped": {"hilp_gamma": 0.98, "q_loss": True},

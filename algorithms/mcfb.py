@@ -14,6 +14,7 @@ F(s', a', z), the dataset action twice),
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
@@ -22,6 +23,7 @@ from algorithms.conservative_fb import (
     ConservativeFBConfig,
     logsumexp_penalty,
 )
+from zsrl_bench.agents.protocol import MemoryCost
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 
@@ -29,6 +31,8 @@ from zsrl_bench.data.batch import Batch
 @dataclass
 class MCFBConfig(ConservativeFBConfig):
     """MCFB hyperparameters: every field of FB and of the conservative penalty (see there)."""
+
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(1.2)  # peak RSS, benchmarks/train_speed.py
 
 
 @register("mcfb", MCFBConfig, "Measure-conservative FB (Jeen et al. 2023)")

@@ -13,13 +13,15 @@ lstsq(phi(s'), r), sqrt(d)-normalised. Formulas and deviations: ``docs/methods/s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
 from zsrl_bench.agents import losses
 from zsrl_bench.agents.launcher_defaults import maze_launcher_defaults
+from zsrl_bench.agents.protocol import MemoryCost
+from zsrl_bench.agents.ranges import WHOLE, Range
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 from zsrl_bench.nets.forward_backward import StateEmbedding
@@ -41,9 +43,12 @@ def laplacian_loss(phi: torch.Tensor, next_phi: torch.Tensor, per_dim: bool = Tr
 @dataclass
 class SFLAPConfig(SFConfig):
     """SF-LAP hyperparameters. Defaults: zero-shot-rl's SF config (Laplacian features)."""
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(0.8)
 
     phi_hidden_dim: int = 256  # hidden width of phi
     phi_hidden_layers: int = 3  # hidden layers of phi (first is Linear-LayerNorm-Tanh)
+
+    RANGES: ClassVar[dict[str, Range]] = {"phi_hidden_layers": WHOLE}
     # temporal term as the element mean (/ d, as both reference codebases) instead of the mean
     # squared norm of the written objective
     lap_loss_per_dim: bool = True

@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from zsrl_bench.agents.protocol import MethodConfig, build_seeded
+from zsrl_bench.agents.protocol import MemoryCost, MethodConfig, build_seeded
 from zsrl_bench.agents.registry import register
 from zsrl_bench.agents.single_task import SingleTaskAgent, TaskPolicies
 from zsrl_bench.data.batch import Batch
@@ -34,6 +34,9 @@ from zsrl_bench.nets.layers import clipped_gaussian_sample, mlp, polyak_update_
 
 @dataclass
 class TD3Config(MethodConfig):
+    # peak RSS 531 MiB, one task; each further task adds ~13 MiB
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(0.6)
+
     batch_size: int = 1024
     hidden_dim: int = 1024  # actor's and critics' width (critic_/actor_hidden_dimension)
     hidden_layers: int = 2  # hidden layers of each network (critic_/actor_hidden_layers)

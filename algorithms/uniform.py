@@ -12,13 +12,15 @@ from typing import Any, ClassVar
 
 import torch
 
-from zsrl_bench.agents.protocol import Agent, MethodConfig
+from zsrl_bench.agents.protocol import Agent, MemoryCost, MethodConfig
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 
 
 @dataclass
 class UniformConfig(MethodConfig):
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(0.4)
+
     z_dim: int = 1  # z is unused; one dimension keeps the evaluation's shapes uniform
     batch_size: int = 1  # no learning: the trainer samples one transition per (empty) update
 

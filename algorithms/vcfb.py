@@ -13,6 +13,7 @@ weighted by a Lagrange-tuned alpha (target 50). Formulas and deviations: ``docs/
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 
@@ -22,6 +23,7 @@ from algorithms.conservative_fb import (
     logsumexp_penalty,
 )
 from zsrl_bench.agents import losses
+from zsrl_bench.agents.protocol import MemoryCost
 from zsrl_bench.agents.registry import register
 from zsrl_bench.data.batch import Batch
 
@@ -29,6 +31,8 @@ from zsrl_bench.data.batch import Batch
 @dataclass
 class VCFBConfig(ConservativeFBConfig):
     """VCFB hyperparameters: every field of FB and of the conservative penalty (see there)."""
+
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(1.1)  # peak RSS, benchmarks/train_speed.py
 
 
 @register("vcfb", VCFBConfig, "Value-conservative FB (Jeen et al. 2023)")

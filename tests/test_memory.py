@@ -45,7 +45,7 @@ def test_estimate_is_sized_on_the_dataset_files(fake_dataset: Path) -> None:
     rows, row_bytes = 5000 * 1001, 4 * (78 + 12)
     assert found.largest == "exorl/quadruped/rnd"
     assert found.shared_gib == pytest.approx(rows * (row_bytes + 16) / memory.GIB)
-    per_worker = memory.PROCESS_GIB["breeze"] + rows * row_bytes / memory.GIB
+    per_worker = memory.process_gib("breeze") + rows * row_bytes / memory.GIB
     assert found.per_worker_gib == pytest.approx(per_worker)
     assert found.need_gib(2) == pytest.approx(found.shared_gib + 2 * per_worker)
 
@@ -86,7 +86,7 @@ def test_gpu_estimate_counts_a_dataset_copy_per_cell(fake_dataset: Path) -> None
     found = memory.gpu_estimate(grid_cells(fake_dataset), 3, gpu_gib=80.0)
     rows, row_bytes = 5000 * 1001, 4 * (78 + 12)
     assert found.dataset_gib == pytest.approx(rows * (row_bytes + 16) / memory.GIB)
-    assert found.tensors_gib == pytest.approx(memory.PROCESS_GIB["breeze"]
+    assert found.tensors_gib == pytest.approx(memory.process_gib("breeze")
                                               - memory.PROCESS_BASE_GIB)
     assert found.need_gib() == pytest.approx(3 * (found.dataset_gib + found.tensors_gib
                                                   + memory.CUDA_CONTEXT_GIB))
@@ -111,3 +111,14 @@ def test_more_cells_per_gpu_than_fit_are_refused_and_the_dry_run_shows_the_gpu_l
     err = capsys.readouterr().err
     assert "GPU memory estimate: 2 cell(s) per GPU" in err
     assert "GPU slots: GPU 0 <- worker 0, 1" in err
+
+
+def test_each_method_states_its_own_cost() -> None:
+    """The estimate reads each method's MEMORY; one that states none gets the largest stated."""
+    from zsrl_bench.agents import registry
+
+    stated = {n: registry.get(n).config_cls.MEMORY.process_gib for n in registry.names()}
+    assert memory.process_gib("breeze") == stated["breeze"] == max(v for v in stated.values() if v)
+    assert memory.process_gib("td3") == stated["td3"] < memory.process_gib("breeze")
+    assert memory.process_gib("no_such_method") == memory.process_gib("breeze")
+    assert memory.copies_observations("breeze") and not memory.copies_observations("fb")

@@ -222,7 +222,6 @@ class BreezeAgent(Agent):
     ``seed`` inside ``fork_rng``. Same seed -> bit-identical runs on CPU, across save/load too.
     """
 
-    prepare_copies_observations = True  # prepare() computes the dataset's statistics
 
     def __init__(self, cfg: BreezeConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:

@@ -8,7 +8,17 @@ from typing import Any, ClassVar
 
 from algorithms.breeze.hparams import breeze_hparams
 from zsrl_bench.agents.launcher_defaults import maze_launcher_defaults
-from zsrl_bench.agents.protocol import MethodConfig
+from zsrl_bench.agents.protocol import MemoryCost, MethodConfig
+from zsrl_bench.agents.ranges import (
+    BELOW_ONE,
+    COUNT,
+    NON_NEGATIVE,
+    POSITIVE,
+    PROBABILITY,
+    RATE,
+    WHOLE,
+    Range,
+)
 
 STD_EPS = 1e-5  # (x - mu) / (sigma + STD_EPS)
 POLICIES = ("diffusion", "gaussian")
@@ -21,6 +31,7 @@ class BreezeConfig(MethodConfig):
     The seven per-domain fields (``k_train`` .. ``alpha``) are set per run by :meth:`for_run` from
     the paper's tables; presets and ``agent.<field>=`` overrides come after it.
     """
+    MEMORY: ClassVar[MemoryCost] = MemoryCost(2.5, copies_observations=True)
 
     z_dim: int = 50  # dimension d of z and of the F / B outputs
     gamma: float = 0.98  # discount of the successor measure
@@ -105,6 +116,23 @@ class BreezeConfig(MethodConfig):
     compile_act: bool = False
     max_sample_rows: int = 16384  # act/diagnostics sample at most this many rows per call
     diag_k: int = 0  # candidates for the Q diagnostic's action (0: k_eval, as act)
+
+    # the ranges of its own fields (the shared names' are in agents/ranges.py)
+    RANGES: ClassVar[dict[str, Range]] = {
+        "b_d_model": COUNT, "b_ff_dim": COUNT, "b_heads": COUNT, "b_encoder_layers": WHOLE,
+        "b_decoder_layers": WHOLE, "f_blocks": WHOLE, "f_ff_dim": COUNT,
+        "f_head_hidden_dim": COUNT, "mlp_f_hidden_dim": COUNT, "mlp_b_hidden_dim": COUNT,
+        "policy_blocks": WHOLE, "policy_hidden_dim": COUNT, "policy_ff_mult": COUNT,
+        "time_dim": COUNT, "time_hidden_dim": COUNT, "v_hidden_dims": COUNT,
+        "gaussian_hidden_layers": WHOLE, "diffusion_steps": COUNT, "k_train": COUNT,
+        "k_eval": COUNT, "diag_k": WHOLE,  # 0: k_eval
+        "max_sample_rows": COUNT, "lr_restart_period": COUNT, "lr_restart_mult": COUNT,
+        "b_dropout": BELOW_ONE, "f_dropout": BELOW_ONE, "policy_dropout": BELOW_ONE,
+        "lr_value": POSITIVE, "lr_min": NON_NEGATIVE, "fb_betas": BELOW_ONE,
+        "actor_betas": BELOW_ONE, "value_betas": BELOW_ONE, "fb_weight_decay": NON_NEGATIVE,
+        "actor_weight_decay": NON_NEGATIVE, "value_weight_decay": NON_NEGATIVE,
+        "target_tau": RATE, "policy_ema": RATE, "omega_q": NON_NEGATIVE, "rho_a": PROBABILITY,
+        "weight_clip": POSITIVE}
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         # small nets for demos and laptop runs; same losses and rates; fewer candidates

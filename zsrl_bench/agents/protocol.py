@@ -24,6 +24,21 @@ from zsrl_bench.data.batch import Batch
 M = TypeVar("M", bound=nn.Module)
 
 
+@dataclass(frozen=True)
+class MemoryCost:
+    """What one trainer process of a method needs in memory, for the launcher's estimate.
+
+    ``process_gib``: peak RSS at the method's default settings without its dataset, measured
+    with ``benchmarks/train_speed.py`` (batch 512, walker's widths), rounded up; None: not
+    measured (the estimate then takes the largest measured method's). ``copies_observations``:
+    whether :meth:`Agent.prepare` computes ``dataset.statistics()`` (a one-off copy of the
+    observations and actions of every transition).
+    """
+
+    process_gib: float | None = None
+    copies_observations: bool = False
+
+
 @dataclass
 class MethodConfig:
     """What the trainer reads from every method's config; a method's config derives from it.
@@ -43,6 +58,8 @@ class MethodConfig:
     #: whether the method's reference draws its reward-inference samples anew at every
     #: evaluation (``reward_set_redraw=null`` follows it; False: one draw per run)
     REDRAW_REWARD_SET: ClassVar[bool] = False
+    #: one trainer process's memory (the launcher's estimate of a local grid)
+    MEMORY: ClassVar[MemoryCost] = MemoryCost()
 
     @classmethod
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:

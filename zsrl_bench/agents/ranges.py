@@ -1,8 +1,9 @@
 """The range of every numeric method option, checked before anything heavy runs.
 
-A method config's field takes its range from ``MethodConfig.RANGES`` (a method's own, for a
-field only it has or means differently) or else from :data:`FIELD_RANGES`, the table of the
-names the methods share (``z_dim``, ``gamma``, ``lr_*``, ...). Tuples (layer widths, Adam betas)
+A method config's field takes its range from ``MethodConfig.RANGES`` (the method's own, for a
+field only it has or means differently; declared beside the method) or else from
+:data:`FIELD_RANGES`, the vocabulary that several methods share (``z_dim``, ``gamma``,
+``lr_*``, ...), which names no method. Tuples (layer widths, Adam betas)
 are checked element by element. ``tests/test_contract.py`` asserts that every numeric field of
 every registered method has one, so a new field cannot go unchecked.
 """
@@ -59,38 +60,21 @@ BELOW_ONE = Range(0, 1, high_open=True)  # dropout, Adam betas, geometric contin
 ANY = Range()  # a finite number of either sign
 
 FIELD_RANGES: dict[str, Range] = {
-    # sizes
-    "batch_size": COUNT, "z_dim": COUNT, "f_hidden_dim": COUNT, "f_heads": COUNT,
-    "f_preprocessor_dims": COUNT, "b_hidden_dim": COUNT, "actor_hidden_dim": COUNT,
-    "actor_preprocessor_dims": COUNT, "psi_heads": COUNT, "psi_hidden_dim": COUNT,
-    "psi_preprocessor_dims": COUNT, "phi_hidden_dim": COUNT, "phi_hidden_layers": WHOLE,
+    # sizes: widths, heads, layer counts, batch sizes, sampled actions
+    "batch_size": COUNT, "z_dim": COUNT, "hidden_dim": COUNT, "hidden_layers": COUNT,
+    "f_hidden_dim": COUNT, "f_heads": COUNT, "f_preprocessor_dims": COUNT, "b_hidden_dim": COUNT,
+    "actor_hidden_dim": COUNT, "actor_preprocessor_dims": COUNT, "psi_heads": COUNT,
+    "psi_hidden_dim": COUNT, "psi_preprocessor_dims": COUNT, "phi_hidden_dim": COUNT,
     "n_uniform_actions": COUNT, "n_policy_actions": COUNT,
-    # the single-task references (TD3, TD3+BC, CQL)
-    "hidden_dim": COUNT, "hidden_layers": COUNT, "lr_critic": POSITIVE, "std_dev": NON_NEGATIVE,
-    "std_dev_clip": NON_NEGATIVE,
-    # BREEZE's networks and sampling
-    "b_d_model": COUNT, "b_ff_dim": COUNT, "b_heads": COUNT, "b_encoder_layers": WHOLE,
-    "b_decoder_layers": WHOLE, "f_blocks": WHOLE, "f_ff_dim": COUNT, "f_head_hidden_dim": COUNT,
-    "mlp_f_hidden_dim": COUNT, "mlp_b_hidden_dim": COUNT, "policy_blocks": WHOLE,
-    "policy_hidden_dim": COUNT, "policy_ff_mult": COUNT, "time_dim": COUNT,
-    "time_hidden_dim": COUNT, "v_hidden_dims": COUNT, "gaussian_hidden_layers": WHOLE,
-    "diffusion_steps": COUNT, "k_train": COUNT, "k_eval": COUNT, "diag_k": WHOLE,  # 0: k_eval
-    "max_sample_rows": COUNT, "lr_restart_period": COUNT, "lr_restart_mult": COUNT,
-    "b_dropout": BELOW_ONE, "f_dropout": BELOW_ONE, "policy_dropout": BELOW_ONE,
     # optimisation
-    "lr_f": POSITIVE, "lr_b": POSITIVE, "lr_actor": POSITIVE, "lr_psi": POSITIVE,
-    "lr_features": POSITIVE, "lr_value": POSITIVE, "lr_alpha": POSITIVE, "lr_min": NON_NEGATIVE,
-    "fb_betas": BELOW_ONE, "actor_betas": BELOW_ONE, "value_betas": BELOW_ONE,
-    "fb_weight_decay": NON_NEGATIVE, "actor_weight_decay": NON_NEGATIVE,
-    "value_weight_decay": NON_NEGATIVE, "grad_clamp": NON_NEGATIVE,
-    # the objective
-    "gamma": DISCOUNT, "hilp_gamma": DISCOUNT, "tau": RATE, "target_tau": RATE, "phi_tau": RATE,
-    "policy_ema": RATE, "feature_mean_momentum": PROBABILITY, "expectile": DISCOUNT,
-    "ortho_coef": NON_NEGATIVE, "q_loss_coef": NON_NEGATIVE, "omega_q": NON_NEGATIVE,
-    "z_mix_ratio": PROBABILITY, "rho_a": PROBABILITY, "p_random_goal": PROBABILITY,
-    "goal_future": BELOW_ONE, "actor_noise_std": NON_NEGATIVE, "actor_noise_clip": NON_NEGATIVE,
+    "lr_f": POSITIVE, "lr_b": POSITIVE, "lr_actor": POSITIVE, "lr_critic": POSITIVE,
+    "lr_psi": POSITIVE, "lr_features": POSITIVE, "lr_alpha": POSITIVE, "grad_clamp": NON_NEGATIVE,
+    # the objective and its exploration noise
+    "gamma": DISCOUNT, "tau": RATE, "expectile": DISCOUNT, "ortho_coef": NON_NEGATIVE,
+    "q_loss_coef": NON_NEGATIVE, "z_mix_ratio": PROBABILITY, "actor_noise_std": NON_NEGATIVE,
+    "actor_noise_clip": NON_NEGATIVE, "std_dev": NON_NEGATIVE, "std_dev_clip": NON_NEGATIVE,
     "alpha": NON_NEGATIVE, "alpha_max": POSITIVE, "target_penalty": ANY,
-    "weight_clip": POSITIVE, "whiten_ridge": NON_NEGATIVE,
+    "whiten_ridge": NON_NEGATIVE,
 }
 
 

@@ -4,8 +4,8 @@ A worker's dataset arrays and transition index (two int64 per transition) are me
 from the dataset's cache, so workers on one dataset share them (``benchmarks/scale.py``): the
 estimate counts the grid's largest dataset once, plus per worker its private part: the process
 with its networks and optimizer state and, for a method whose ``prepare`` computes the dataset's
-statistics (``Agent.prepare_copies_observations``: BREEZE), their one-off copy of the
-observations and actions of every transition.
+statistics, their one-off copy of the observations and actions of every transition. What a
+method costs is stated beside it (``MethodConfig.MEMORY``); this module names no method.
 
 On a GPU nothing is shared: each cell's process copies its dataset arrays and index onto its
 device and holds its own CUDA context, so ``cells_per_gpu`` cells need that many times one
@@ -20,20 +20,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from zsrl_bench.core.errors import UserError
+from zsrl_bench.agents.protocol import MemoryCost
 from zsrl_bench.core.paths import data_root
 from zsrl_bench.launch.grid import Cell
 
 GIB = 2**30
-# Peak RSS of one trainer process at the paper's settings without its dataset, measured with
-# benchmarks/train_speed.py (batch 512, walker dims, README's speed table), rounded up; smaller
-# presets use the floor value. Unknown methods get the largest.
-PROCESS_GIB = {"fb": 0.8, "vcfb": 1.1, "mcfb": 1.2, "sf_lap": 0.8, "hilp": 0.7, "breeze": 2.5,
-               "uniform": 0.4}
+# a preset (smaller networks) run's process, whatever its method
 PRESET_PROCESS_GIB = 0.5
 # A CPU process's RSS without tensors (interpreter, torch, simulators), measured with a uniform
-# run's peak: PROCESS_GIB less it approximates a method's tensors (weights, optimizer state,
-# activations), which a CUDA run holds on its GPU; not yet measured on a GPU (gpu_check)
+# run's peak: a method's MemoryCost.process_gib less it approximates the method's tensors
+# (weights, optimizer state, activations), which a CUDA run holds on its GPU; not yet measured
+# on a GPU (gpu_check)
 PROCESS_BASE_GIB = 0.35
 CUDA_CONTEXT_GIB = 0.5  # a process's CUDA context and cuBLAS workspace, typical
 _EPISODE_NAME = re.compile(r".*_(\d+)\.npz$")  # ExORL: <time>_<index>_<length>.npz
@@ -84,15 +81,27 @@ def dataset_rows(folder: Path) -> int | None:
     return rows or None
 
 
-def copies_observations(method: str) -> bool:
-    """Whether the method's ``prepare`` copies the observations (BREEZE's statistics); an
-    unregistered name counts as one that does."""
+def _costs() -> dict[str, MemoryCost]:
+    """Every registered method's stated memory cost."""
     from zsrl_bench.agents import registry  # the plug-ins import torch
 
-    try:
-        return registry.get(method).agent_cls.prepare_copies_observations
-    except UserError:
-        return True
+    return {name: registry.get(name).config_cls.MEMORY for name in registry.names()}
+
+
+def process_gib(method: str) -> float:
+    """One trainer process of ``method`` at its default settings (its ``MEMORY``); a method
+    that states none, or an unregistered name, gets the largest any method states."""
+    costs = _costs()
+    measured = [c.process_gib for c in costs.values() if c.process_gib is not None]
+    own = costs[method].process_gib if method in costs else None
+    return own if own is not None else max(measured, default=PRESET_PROCESS_GIB)
+
+
+def copies_observations(method: str) -> bool:
+    """Whether the method's ``prepare`` copies the observations (its ``MEMORY``); an
+    unregistered name counts as one that does."""
+    costs = _costs()
+    return costs[method].copies_observations if method in costs else True
 
 
 @dataclass(frozen=True)
@@ -144,8 +153,7 @@ def _largest_dataset(cells: Sequence[Cell]) -> tuple[int, int, str] | None:
 
 
 def _process_gib(cells: Sequence[Cell]) -> float:
-    return max(PRESET_PROCESS_GIB if c.config.preset else
-               PROCESS_GIB.get(c.method, max(PROCESS_GIB.values())) for c in cells)
+    return max(PRESET_PROCESS_GIB if c.config.preset else process_gib(c.method) for c in cells)
 
 
 def gpu_total_gib() -> float | None:
