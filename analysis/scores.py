@@ -30,6 +30,7 @@ import pandas as pd
 from rliable import metrics
 
 from analysis.store import POOL_KEY  # what a table entry pools over seeds
+from zsrl_bench.core.domains import best_return
 
 WHOLE = "whole_performance"  # the paper's row name for the domain score
 PROTOCOLS = ("best", "last")
@@ -180,9 +181,7 @@ def learning_curves(tasks: pd.DataFrame) -> pd.DataFrame:
 
 def max_return(domain: str) -> float:
     """The largest possible return (walker/quadruped 1000, jaco 250, kitchen 4 subtasks)."""
-    from zsrl_bench.envs import get_domain  # noqa: PLC0415 (dm_control: import when needed)
-
-    return get_domain(domain).spec.best_return
+    return best_return(domain)  # the domain table: no simulator imported
 
 
 def max_returns_of(domains: Iterable[str], given: dict[str, float] | None = None

@@ -335,3 +335,30 @@ def test_every_task_online_reward_equals_physics_reward(domain):
             rewards.append(reward)
         relabeled = rewarder(np.stack(states), [task])[task]
         np.testing.assert_allclose(relabeled, np.float32(rewards), atol=1e-6, err_msg=task)
+
+
+def test_one_domain_table_free_of_torch_and_mujoco() -> None:
+    """The domain table serves help, config checks, downloads, replication rules and the
+    report's normalisers without importing a simulator or torch; each domain's SPEC is its row."""
+    import subprocess
+    import sys
+
+    from zsrl_bench.core.domains import DMC_DOMAINS, DOMAIN_TABLE
+    from zsrl_bench.data.download import EXORL_DOMAINS
+    from zsrl_bench.envs import DOMAINS
+    from zsrl_bench.training.config import DOMAIN_HELP, SIMULATED_DOMAINS
+    from zsrl_bench.training.replication import RESIMULATED_DOMAINS
+
+    assert {name: d.spec for name, d in DOMAINS.items()} == DOMAIN_TABLE
+    assert all(DOMAINS[name].spec is spec for name, spec in DOMAIN_TABLE.items())
+    assert DOMAIN_HELP.split(" | ") == list(DOMAIN_TABLE)
+    assert SIMULATED_DOMAINS == EXORL_DOMAINS == RESIMULATED_DOMAINS == DMC_DOMAINS
+    assert "kitchen" not in DMC_DOMAINS and "cartpole" in DMC_DOMAINS
+    script = ("import sys; from analysis.scores import max_return; "
+              "import zsrl_bench.training.config; "
+              "print(max_return('cartpole'), max_return('jaco'), max_return('kitchen'), "
+              "[m for m in ('torch', 'mujoco', 'dm_control') if m in sys.modules])")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1000.0", "250.0", "4.0", "[]"]

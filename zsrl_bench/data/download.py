@@ -33,6 +33,7 @@ from pathlib import Path, PurePosixPath
 from typing import IO
 
 from zsrl_bench.core.atomic import atomic_dir
+from zsrl_bench.core.domains import DMC_DOMAINS
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import dataset_dir
 from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
@@ -41,7 +42,7 @@ from zsrl_bench.envs import DomainSpec, get_domain
 
 EXORL_URL = "https://dl.fbaipublicfiles.com/exorl"
 EXORL_URL_ENV = "ZSRL_EXORL_URL"
-EXORL_DOMAINS = ("walker", "quadruped", "jaco", "point_mass_maze", "cheetah", "cartpole")
+EXORL_DOMAINS = DMC_DOMAINS  # the domains of ExORL's bucket
 EXORL_ALGORITHMS = ("aps", "icm_apt", "diayn", "disagreement", "icm", "proto", "random", "rnd",
                     "smm")
 KITCHEN_DATASETS = ("mixed", "partial", "complete")

@@ -7,44 +7,15 @@ wrapper) and returns flat float32 observations.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from zsrl_bench.core.domains import DomainSpec
+
 RewardFn = Callable[[Any], dict[str, float]]
-
-
-@dataclass(frozen=True)
-class DomainSpec:
-    """Static facts about a domain.
-
-    Attributes:
-        name: domain name (``walker``).
-        tasks: the domain's evaluation tasks, in the paper's order.
-        obs_dim, action_dim, physics_dim: widths of observation, action and ``physics.get_state()``.
-        episode_length: number of agent steps T of one episode.
-        goal_conditioned: tasks are goals: z comes from a goal observation
-            (``Domain.goal_observation``), not from a reward set (Kitchen).
-        score_scale: normalized score = score_scale x return (Kitchen: 25; else 1).
-        max_return: the largest possible episode return, for normalised aggregates; None means
-            ``episode_length`` (rewards in [0, 1] per step, the DMC tasks).
-    """
-
-    name: str
-    tasks: tuple[str, ...]
-    obs_dim: int
-    action_dim: int
-    physics_dim: int
-    episode_length: int
-    goal_conditioned: bool = False
-    score_scale: float = 1.0
-    max_return: float | None = None
-
-    @property
-    def best_return(self) -> float:
-        """The largest possible return (``max_return``, else one reward per step)."""
-        return float(self.episode_length if self.max_return is None else self.max_return)
+# DomainSpec lives in the torch- and MuJoCo-free domain table; importable from here too
+__all__ = ["DomainEnv", "DomainSpec", "RewardFn", "RewardTask", "flatten_observation"]
 
 
 def flatten_observation(observation: dict[str, np.ndarray], keys: Sequence[str] | None = None

@@ -19,10 +19,10 @@ from dm_control.rl import control
 from dm_control.suite import cartpole as suite_cartpole
 from dm_control.utils.rewards import tolerance
 
-from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+from zsrl_bench.core.domains import DOMAIN_TABLE
+from zsrl_bench.envs.base import DomainEnv, RewardTask
 
-SPEC = DomainSpec("cartpole", ("balance", "balance_sparse", "swingup", "swingup_sparse"),
-                  obs_dim=5, action_dim=1, physics_dim=4, episode_length=1000)
+SPEC = DOMAIN_TABLE["cartpole"]
 
 CART_RANGE = (-0.25, 0.25)  # the sparse tasks' bounds (the suite's Balance constants)
 ANGLE_COSINE_RANGE = (0.995, 1.0)

@@ -17,10 +17,10 @@ from dm_control.rl import control
 from dm_control.suite import cheetah as suite_cheetah
 from dm_control.utils.rewards import tolerance
 
-from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+from zsrl_bench.core.domains import DOMAIN_TABLE
+from zsrl_bench.envs.base import DomainEnv, RewardTask
 
-SPEC = DomainSpec("cheetah", ("run", "run_backward", "flip", "flip_backward"), obs_dim=17,
-                  action_dim=6, physics_dim=18, episode_length=1000)
+SPEC = DOMAIN_TABLE["cheetah"]
 
 RUN_SPEED = 10.0
 SPIN_SPEED = 5.0

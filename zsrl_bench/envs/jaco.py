@@ -15,11 +15,10 @@ from dm_control.manipulation import reach
 from dm_control.manipulation.shared import arenas, constants, observations, robots, workspaces
 from dm_control.utils.rewards import tolerance
 
-from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+from zsrl_bench.core.domains import DOMAIN_TABLE
+from zsrl_bench.envs.base import DomainEnv, RewardTask
 
-SPEC = DomainSpec("jaco", ("reach_top_left", "reach_top_right", "reach_bottom_left",
-                           "reach_bottom_right"), obs_dim=42, action_dim=9, physics_dim=18,
-                  episode_length=250)
+SPEC = DOMAIN_TABLE["jaco"]
 
 TARGETS: dict[str, tuple[float, float, float]] = {
     "reach_top_left": (-0.09, 0.09, 0.001),

@@ -30,16 +30,16 @@ from typing import Any
 
 import numpy as np
 
+from zsrl_bench.core.domains import DOMAIN_TABLE
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.envs.base import DomainEnv, DomainSpec
+from zsrl_bench.envs.base import DomainEnv
 
 TASK_SETS: dict[str, tuple[str, ...]] = {
     "mixed": ("microwave", "kettle", "bottom burner", "light switch"),
     "partial": ("microwave", "kettle", "light switch", "slide cabinet"),
 }
-SPEC = DomainSpec("kitchen", tuple(TASK_SETS), obs_dim=30, action_dim=9, physics_dim=59,
-                  episode_length=280, goal_conditioned=True, score_scale=25.0,
-                  max_return=4.0)
+SPEC = DOMAIN_TABLE["kitchen"]
+assert SPEC.tasks == tuple(TASK_SETS), "core/domains.py lists Kitchen's task sets"
 
 ROBOT_DIM = 9  # robot joint positions: observation dims 0-8
 NQ, NV = 30, 29  # qpos (robot 9 + objects 21, the kettle a free joint) and qvel widths

@@ -30,11 +30,10 @@ from dm_control.suite import point_mass as suite_point_mass
 from dm_control.suite.utils import randomizers
 from dm_control.utils.rewards import tolerance
 
-from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+from zsrl_bench.core.domains import DOMAIN_TABLE
+from zsrl_bench.envs.base import DomainEnv, RewardTask
 
-SPEC = DomainSpec("point_mass_maze",
-                  ("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right"),
-                  obs_dim=4, action_dim=2, physics_dim=4, episode_length=1000)
+SPEC = DOMAIN_TABLE["point_mass_maze"]
 
 # ExORL's target of each task (x, y, z), the centre of one room
 TARGETS = {"reach_top_left": (-0.15, 0.15, 0.01), "reach_top_right": (0.15, 0.15, 0.01),

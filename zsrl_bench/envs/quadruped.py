@@ -14,10 +14,10 @@ from dm_control.suite import common
 from dm_control.suite import quadruped as suite_quadruped
 from dm_control.utils.rewards import tolerance
 
-from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+from zsrl_bench.core.domains import DOMAIN_TABLE
+from zsrl_bench.envs.base import DomainEnv, RewardTask
 
-SPEC = DomainSpec("quadruped", ("stand", "walk", "run", "jump"), obs_dim=78, action_dim=12,
-                  physics_dim=57, episode_length=1000)
+SPEC = DOMAIN_TABLE["quadruped"]
 
 WALK_SPEED = 0.5
 RUN_SPEED = 5.0

@@ -9,10 +9,10 @@ from dm_control.rl import control
 from dm_control.suite import walker as suite_walker
 from dm_control.utils.rewards import tolerance
 
-from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardTask
+from zsrl_bench.core.domains import DOMAIN_TABLE
+from zsrl_bench.envs.base import DomainEnv, RewardTask
 
-SPEC = DomainSpec("walker", ("stand", "walk", "run", "flip"), obs_dim=24, action_dim=6,
-                  physics_dim=18, episode_length=1000)
+SPEC = DOMAIN_TABLE["walker"]
 
 STAND_HEIGHT = 1.2
 WALK_SPEED = 1.0

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from zsrl_bench.core.config import ConfigError, check_counts, option
+from zsrl_bench.core.domains import DMC_DOMAINS, DOMAIN_NAMES, GOAL_STATE_DOMAINS
 from zsrl_bench.core.paths import data_root_option, results_root, results_root_option
 from zsrl_bench.data import REWARD_SET_SIZE
 from zsrl_bench.records.runs import regime_name
@@ -24,10 +25,9 @@ from zsrl_bench.training.tracking import LOGGERS
 COMPILE_BACKENDS = ("inductor", "aot_eager")
 
 
-DOMAIN_NAMES = ("walker", "quadruped", "jaco", "kitchen", "point_mass_maze", "cheetah", "cartpole")
 DOMAIN_HELP = " | ".join(DOMAIN_NAMES)  # every --help that takes a domain lists them all
-# the domains whose episodes `zsrl collect` simulates (kitchen's data come from D4RL/Minari)
-SIMULATED_DOMAINS = tuple(d for d in DOMAIN_NAMES if d != "kitchen")
+# the domains whose episodes `zsrl collect` simulates (Kitchen's data come from D4RL/Minari)
+SIMULATED_DOMAINS = DMC_DOMAINS
 
 
 @dataclass
@@ -165,7 +165,6 @@ COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size"
 # the names the trainer knows, kept here (no simulator import) so that dry runs check them;
 # tests/test_hostile_inputs.py keeps them equal to zsrl_bench.envs.DOMAINS and the loaders
 SOURCE_NAMES = ("exorl", "local", "minari", "d4rl")
-GOAL_STATE_DOMAINS = ("point_mass_maze",)  # reward domains whose tasks also have a goal state
 _DEVICE = re.compile(r"cpu|cuda(:\d+)?")
 
 

@@ -34,12 +34,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from zsrl_bench.core.domains import DMC_DOMAINS
+
 # reach_top_right is rewarded by reach_bottom_right's target in the references named above
 JACO_TOP_RIGHT_ALIAS = {"reach_top_right": "reach_bottom_right"}
 # domains evaluated without the action-scale wrapper by zero-shot-rl and BREEZE
 UNSCALED_DOMAINS = ("walker", "quadruped")
 # domains whose steps can be re-simulated from stored physics (envs.batch.LEAN_DOMAINS)
-RESIMULATED_DOMAINS = ("walker", "quadruped", "jaco", "point_mass_maze", "cheetah", "cartpole")
+RESIMULATED_DOMAINS = DMC_DOMAINS
 SWITCH_DOMAINS = {"replicate_jaco_top_right": ("jaco",),
                   "replicate_unscaled_actions": UNSCALED_DOMAINS,
                   "replicate_resimulated_rewards": RESIMULATED_DOMAINS,

@@ -1,0 +1,79 @@
+"""The domain table: every domain's static facts in one place, free of torch and MuJoCo.
+
+The CLI's help and config checks, the replication rules, the downloader, the report's
+normalisers and the environments themselves (each ``zsrl_bench/envs/<domain>.py`` takes its
+``SPEC`` from here) read these rows, so a domain's tasks, widths and best return are stated once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class DomainSpec:
+    """Static facts about a domain.
+
+    Attributes:
+        name: domain name (``walker``).
+        tasks: the domain's evaluation tasks, in the paper's order.
+        obs_dim, action_dim, physics_dim: widths of observation, action and ``physics.get_state()``.
+        episode_length: number of agent steps T of one episode.
+        goal_conditioned: tasks are goals: z comes from a goal observation
+            (``Domain.goal_observation``), not from a reward set (Kitchen).
+        score_scale: normalized score = score_scale x return (Kitchen: 25; else 1).
+        max_return: the largest possible episode return, for normalised aggregates; None means
+            ``episode_length`` (rewards in [0, 1] per step, the DMC tasks).
+        suite: ``dmc``: a DeepMind Control domain, as ExORL published it (its datasets in the
+            ExORL bucket, episodes collected by ``zsrl collect``, stepped through MuJoCo
+            directly, every step re-simulable from stored physics); ``d4rl``: Franka Kitchen,
+            whose datasets come from D4RL / Minari files.
+        goal_states: reward tasks that also name a goal state (``z_from_goal=true``).
+    """
+
+    name: str
+    tasks: tuple[str, ...]
+    obs_dim: int
+    action_dim: int
+    physics_dim: int
+    episode_length: int
+    goal_conditioned: bool = False
+    score_scale: float = 1.0
+    max_return: float | None = None
+    suite: str = "dmc"
+    goal_states: bool = False
+
+    @property
+    def best_return(self) -> float:
+        """The largest possible return (``max_return``, else one reward per step)."""
+        return float(self.episode_length if self.max_return is None else self.max_return)
+
+
+_ROOMS = ("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right")
+DOMAIN_TABLE: dict[str, DomainSpec] = {spec.name: spec for spec in (
+    DomainSpec("walker", ("stand", "walk", "run", "flip"), obs_dim=24, action_dim=6,
+               physics_dim=18, episode_length=1000),
+    DomainSpec("quadruped", ("stand", "walk", "run", "jump"), obs_dim=78, action_dim=12,
+               physics_dim=57, episode_length=1000),
+    DomainSpec("jaco", _ROOMS, obs_dim=42, action_dim=9, physics_dim=18, episode_length=250),
+    # Kitchen's tasks are its Minari datasets' subtask sets (envs/kitchen.py TASK_SETS)
+    DomainSpec("kitchen", ("mixed", "partial"), obs_dim=30, action_dim=9, physics_dim=59,
+               episode_length=280, goal_conditioned=True, score_scale=25.0, max_return=4.0,
+               suite="d4rl"),
+    DomainSpec("point_mass_maze", _ROOMS, obs_dim=4, action_dim=2, physics_dim=4,
+               episode_length=1000, goal_states=True),
+    DomainSpec("cheetah", ("run", "run_backward", "flip", "flip_backward"), obs_dim=17,
+               action_dim=6, physics_dim=18, episode_length=1000),
+    DomainSpec("cartpole", ("balance", "balance_sparse", "swingup", "swingup_sparse"),
+               obs_dim=5, action_dim=1, physics_dim=4, episode_length=1000),
+)}
+DOMAIN_NAMES: tuple[str, ...] = tuple(DOMAIN_TABLE)
+#: the DeepMind Control domains: collected by `zsrl collect`, in ExORL's bucket, re-simulable
+DMC_DOMAINS: tuple[str, ...] = tuple(n for n, s in DOMAIN_TABLE.items() if s.suite == "dmc")
+#: reward domains whose tasks also have a goal state
+GOAL_STATE_DOMAINS: tuple[str, ...] = tuple(n for n, s in DOMAIN_TABLE.items() if s.goal_states)
+
+
+def best_return(domain: str) -> float:
+    """The largest possible return of ``domain``'s episodes (the report's normaliser)."""
+    return DOMAIN_TABLE[domain].best_return
