@@ -15,6 +15,7 @@ import yaml
 
 from zsrl_bench import cli
 from zsrl_bench.agents import registry
+from zsrl_bench.core.config import ConfigError
 from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.data.collect import collect
 from zsrl_bench.launch.cell import CellJob, config_from_json
@@ -514,3 +515,14 @@ def test_a_grid_of_another_protocol_is_refused(tmp_path: Path) -> None:
         load_grid(str(grid))
     for name in ("paper_full", "paper_100k", "demo", "zero_shot_rl_full"):  # shipped: stated
         assert load_grid(name).protocol == PROTOCOL_VERSION
+
+
+def test_a_grid_names_its_report_reference(tmp_path: Path) -> None:
+    """`reference:` (what `zsrl report reference=auto` normalises by) must be a grid method."""
+    assert load_grid("zero_shot_rl_full").reference == "cql"
+    assert load_grid("paper_full").reference is None
+    path = tmp_path / "ref.yaml"
+    path.write_text("name: ref\nmethods: [fb, hilp]\nreference: cql\ndomains: [walker]\n"
+                    "datasets: [rnd]\nseeds: [0]\n")
+    with pytest.raises(ConfigError, match=r"reference 'cql' is not one of the grid's methods"):
+        load_grid(str(path))

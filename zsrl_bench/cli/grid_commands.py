@@ -162,8 +162,9 @@ class ReportConfig:
     results_root: str | None = results_root_option()
     reps: int = option(50_000, "bootstrap replications of the rliable CIs")
     reference: str = option("auto", "a method whose per-task scores the others are also "
-                                    "normalised by (zero-shot-rl's Figure 2); auto: cql when "
-                                    "the grid has it; none: no such section")
+                                    "normalised by (zero-shot-rl's Figure 2); auto: the grid "
+                                    "file's reference: (none when it names none); none: no "
+                                    "such section")
     reference_step: str = option("task_run_best", "the reference's per-task score: "
                                  "task_run_best (each run's own best evaluation of the task, "
                                  "zero-shot-rl's rule) or cell_step (the protocol's step)")
@@ -182,7 +183,7 @@ def run_report(cfg: ReportConfig) -> None:
               for c in all_cells if c not in stale}
     labels = {c.method_label for c in all_cells}
     if cfg.reference == "auto":
-        reference = "cql" if "cql" in labels else None
+        reference = spec.reference if spec.reference in labels else None
     elif cfg.reference == "none":
         reference = None
     elif cfg.reference in labels:

@@ -88,6 +88,9 @@ class GridSpec:
     seeds: list[int] = field(default_factory=list)
     source: str = "exorl"  # exorl | local
     subsample: int | None = None  # 100000 for the paper's 100k regime
+    # a method of the grid whose per-task scores the report also normalises every method by
+    # (zero-shot-rl's Figure 2 normalises by CQL); `zsrl report reference=auto` reads it
+    reference: str | None = None
     # TrainConfig fields, applied in this order (later wins; `agent:` dicts merge key by key):
     train: dict[str, Any] = field(default_factory=dict)  # every cell
     domain_train: dict[str, dict[str, Any]] = field(default_factory=dict)  # per domain
@@ -216,6 +219,11 @@ def load_grid(name: str, slurm: dict[str, Any] | None = None) -> GridSpec:
         if not getattr(spec, key):
             raise ConfigError(f"{path}: field {key!r} is empty; list at least one")
     check_option_keys(spec, str(path))
+    labels = [*spec.methods, *(method_label(m, v) for m in spec.methods for v in spec.variants)]
+    if spec.reference is not None and spec.reference not in labels:
+        raise ConfigError(f"{path}: reference {spec.reference!r} is not one of the grid's "
+                          f"methods ({', '.join(spec.methods)}); name one of them or remove "
+                          f"reference:")
     if spec.protocol is not None and spec.protocol != PROTOCOL_VERSION:
         raise ConfigError(f"{path}: the grid states protocol {spec.protocol}, this harness runs "
                           f"protocol {PROTOCOL_VERSION} (CHANGELOG.md lists what changed); check "

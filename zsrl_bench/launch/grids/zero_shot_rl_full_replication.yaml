@@ -10,6 +10,7 @@
 name: zero_shot_rl_full_replication
 protocol: 2  # the evaluation protocol (CHANGELOG.md)
 methods: [sf_lap, fb, vcfb, mcfb, cql]
+reference: cql  # the report's second normaliser (zero-shot-rl's Figure 2)
 domains: [walker, quadruped, point_mass_maze, jaco]
 datasets: [rnd, diayn, random]
 seeds: [0, 1, 2, 3, 4]
