@@ -22,6 +22,7 @@ from typing import Any
 import pandas as pd
 
 from analysis import tables
+from analysis.protocol_text import protocol_items
 from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, REFERENCE_STEPS
 from analysis.store import POOL_IGNORED, flatten_config
 from zsrl_bench.core.atomic import write_text
@@ -181,24 +182,10 @@ def _summary(page: Page, metas: Sequence[Mapping[str, Any]], built: str) -> str:
 
 
 def _protocol(page: Page) -> str:
-    tops = ", ".join(f"{tables.display(d, 'domain')} {v:g}" for d, v in page.max_returns.items())
-    items = [
-        Html(f"{_badge('best')}: per cell (method, domain, dataset, regime), the evaluation "
-             "step whose seed-averaged domain score is highest (ties: the earliest); the "
-             "paper's protocol."),
-        Html(f"{_badge('last')}: the last evaluation step every seed of the cell reached."),
-        "Every table below names its protocol; figures show both (best left, last right).",
-        f"Evaluation episodes per task and evaluation: {_span(page.episodes)}.",
-        "Per-task score: IQM (interquartile mean) of the evaluation episodes' returns, the mean "
-        "of the middle 50 % (scipy.stats.trim_mean(x, 0.25): a quarter of the episodes cut at "
-        "each end). Domain score: mean over the domain's tasks.",
-        "Tables: mean ± std over seeds (std with ddof=1), best per row in bold, † a cell with "
-        "fewer seeds than the table's most or with unfinished runs.",
-        f"Aggregates (rliable): per-task scores divided by the domain's maximum return ({tops}); "
-        "IQM over all runs × tasks of a method, with 95 % percentile stratified-bootstrap CIs "
-        f"({page.reps} reps; profiles and probability of improvement {page.curve_reps} reps; "
-        f"seed {page.seed}).",
-    ]
+    """The protocol statements report.md states too (analysis/protocol_text.py)."""
+    items = [Html(f"{_badge(i.label)}: {_esc(i.text)}") if i.label else i.text
+             for i in protocol_items(page.max_returns, page.episodes, page.reps,
+                                     page.curve_reps, page.seed)]
     return ('<h2 id="protocol">Protocol</h2>\n<ul>'
             + "".join(f"<li>{_esc(i)}</li>" for i in items) + "</ul>")
 

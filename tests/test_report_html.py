@@ -214,3 +214,17 @@ def test_zsrl_report_prints_the_page(tmp_path: Path, monkeypatch: pytest.MonkeyP
     grid_commands.run_report(grid_commands.ReportConfig(grid="g", results_root=str(tmp_path)))
     assert capsys.readouterr().out.splitlines() == [f"report of grid g: {out}",
                                                     f"one-page report: {out / 'report.html'}"]
+
+
+def test_report_md_and_html_state_one_protocol(built: tuple[dict[str, Any], Page, str]) -> None:
+    """Both writers print analysis/protocol_text.py's statements, computed once."""
+    from analysis.protocol_text import protocol_items
+
+    result, page, _ = built
+    data = result["data"]
+    items = protocol_items(data.max_returns, data.episodes, data.reps, data.curve_reps,
+                           data.seed)
+    markdown = result["report"].read_text()
+    protocol = page.section("protocol")
+    for item in items:
+        assert item.text in markdown and item.text in protocol, item.text
