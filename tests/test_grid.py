@@ -18,10 +18,12 @@ from zsrl_bench.agents import registry
 from zsrl_bench.core.config import ConfigError
 from zsrl_bench.core.errors import RunFailed, UserError
 from zsrl_bench.data.collect import collect
-from zsrl_bench.launch.cell import CellJob, config_from_json
+from zsrl_bench.launch.cell import EXIT_LOCKED, CellJob, config_from_json
+from zsrl_bench.launch.cell_state import cell_state
 from zsrl_bench.launch.grid import cells, load_grid
 from zsrl_bench.launch.launcher import default_workers
-from zsrl_bench.launch.runner import EXIT_LOCKED, cell_state, launch_local, launch_slurm
+from zsrl_bench.launch.local_workers import launch_local
+from zsrl_bench.launch.slurm_launch import launch_slurm
 from zsrl_bench.records.lock import RunLock, RunLocked, is_locked
 from zsrl_bench.records.runs import RunRecord
 
@@ -168,7 +170,7 @@ def test_local_workers_spread_cuda_cells_over_the_visible_gpus(tmp_path: Path,
                                                                monkeypatch) -> None:
     """device=cuda cells: each worker slot's process sees one GPU of CUDA_VISIBLE_DEVICES, so
     two cells never share a GPU at once; their configs keep device=cuda."""
-    import zsrl_bench.launch.runner as runner
+    import zsrl_bench.launch.local_workers as runner
 
     grid = tmp_path / "gpu.yaml"
     grid.write_text(GRID.replace("methods: [fb, not_a_method]", "methods: [fb]")
@@ -209,7 +211,7 @@ def test_cells_per_gpu_packs_that_many_cells_on_each_gpu(tmp_path: Path, monkeyp
                                                         capsys: pytest.CaptureFixture) -> None:
     """cells_per_gpu=2: the dry run shows two worker slots per GPU; the launch runs up to two
     cells at once on each visible GPU, never three."""
-    import zsrl_bench.launch.runner as runner
+    import zsrl_bench.launch.local_workers as runner
 
     grid = tmp_path / "gpu.yaml"
     grid.write_text(GRID.replace("methods: [fb, not_a_method]", "methods: [fb]")

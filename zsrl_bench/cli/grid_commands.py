@@ -9,6 +9,7 @@ from typing import Any
 from zsrl_bench.core.config import check_counts, option, to_dict
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import data_root, data_root_option, results_root, results_root_option
+from zsrl_bench.launch.cell_state import cell_state
 from zsrl_bench.launch.grid import Cell, GridSpec, cells, load_grid, unregistered
 from zsrl_bench.launch.launcher import (
     LaunchOptions,
@@ -20,8 +21,8 @@ from zsrl_bench.launch.launcher import (
     launch_cells,
     memory_note,
 )
-from zsrl_bench.launch.runner import cell_state, check_slurm_launch
 from zsrl_bench.launch.slurm_jobs import job_states, slurm_job
+from zsrl_bench.launch.slurm_launch import check_slurm_launch
 from zsrl_bench.records.runs import PROTOCOL_VERSION, set_aside_records
 
 

@@ -16,15 +16,15 @@ from zsrl_bench.core import signals
 from zsrl_bench.core.config import check_counts, option
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import results_root
+from zsrl_bench.launch.cell_state import ON_STALE
 from zsrl_bench.launch.grid import Cell, GridSpec
-from zsrl_bench.launch.runner import (
-    ON_STALE,
+from zsrl_bench.launch.local_workers import (
     failure_advice,
     gpu_of_slot,
     launch_local,
-    launch_slurm,
     visible_gpus,
 )
+from zsrl_bench.launch.slurm_launch import launch_slurm
 from zsrl_bench.records.runs import check_run_folder
 from zsrl_bench.training.config import check_threads, check_train_config
 
