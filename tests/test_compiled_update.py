@@ -84,6 +84,9 @@ def check(diffs: dict[str, float | bool], output_tolerance: float = OUTPUT_TOLER
 
 @pytest.mark.parametrize("name", registry.learning_names())
 def test_compiled_update_agrees_with_eager(name: str):
+    unsupported = registry.get(name).config_cls.COMPILE_UNSUPPORTED
+    if unsupported:
+        pytest.skip(f"{name} states it cannot compile: {unsupported}")
     check(compare_compiled(name, "aot_eager"),
           HILP_OUTPUT_TOLERANCE if name == "hilp" else OUTPUT_TOLERANCE)
 
@@ -105,3 +108,16 @@ def test_a_compiled_run_trains_evaluates_and_records_the_switch(tmp_path: Path):
     config = (run_dir / "config.yaml").read_text()
     assert "compile_update: true" in config and "compile_backend: aot_eager" in config
     assert (run_dir / "eval.csv").read_text().count("stand") == 1  # 1 episode at step 4
+
+
+def test_a_method_that_cannot_compile_is_refused_with_its_reason(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from zsrl_bench.core.errors import UserError
+    from zsrl_bench.training.trainer import TrainConfig, Trainer
+
+    monkeypatch.setattr(registry.get("fb").config_cls, "COMPILE_UNSUPPORTED",
+                        "its update syncs with the host")
+    with pytest.raises(UserError, match=r"compile_update=true: fb's update cannot run as "
+                                        r"compiled graphs \(its update syncs with the host\)"):
+        Trainer(TrainConfig(algorithm="fb", domain="walker", compile_update=True,
+                            run_dir=str(tmp_path / "run")))

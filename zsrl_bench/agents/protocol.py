@@ -60,6 +60,9 @@ class MethodConfig:
     REDRAW_REWARD_SET: ClassVar[bool] = False
     #: one trainer process's memory (the launcher's estimate of a local grid)
     MEMORY: ClassVar[MemoryCost] = MemoryCost()
+    #: why ``compile_update=true`` cannot run this method's update (None: it can); the trainer
+    #: refuses the switch with it and the compiled-update test skips the method with it
+    COMPILE_UNSUPPORTED: ClassVar[str | None] = None
 
     @classmethod
     def for_run(cls, domain: str, dataset: str, regime: str) -> dict[str, Any]:
