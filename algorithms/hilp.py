@@ -132,7 +132,9 @@ class HILPModel(SFModel):
         self.features = HILPFeatures(obs_dim, cfg.z_dim, cfg.phi_hidden_dim)
 
 
-@register("hilp", HILPConfig, "Hilbert foundation policies, SF variant (Park et al. 2024)")
+# records from before reward_set_redraw existed drew HILP's reward set once per run
+@register("hilp", HILPConfig, "Hilbert foundation policies, SF variant (Park et al. 2024)",
+          legacy_train={"reward_set_redraw": False})
 class HILPAgent(SFAgentBase):
     """HILP training agent: the shared SF update with the temporal-distance feature loss."""
 

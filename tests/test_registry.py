@@ -10,8 +10,8 @@ import pytest
 from tests.readme_method import registered_readme_method
 from zsrl_bench import cli
 from zsrl_bench.agents import registry
-from zsrl_bench.agents.plugins import declared_names, names_in_source
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.plugins import declared_names, names_in_source
 from zsrl_bench.data.collect import collect
 from zsrl_bench.training.trainer import TrainConfig, Trainer
 
@@ -68,3 +68,23 @@ def test_readme_example_method_trains_through_the_harness(tmp_path: Path) -> Non
         returns = (tmp_path / "run" / "eval.csv").read_text().splitlines()
         assert len(returns) == 1 + 2  # header + two episodes of stand
     assert name not in registry.names()
+
+
+def test_the_demo_finds_its_floor_and_old_records_their_method_rules() -> None:
+    """Method facts live with the methods: the demo's floor is the grid's `floor=True` method,
+    and a record written before reward_set_redraw reads as its method declared (HILP: once)."""
+    from zsrl_bench.cli.demo import floor_of
+    from zsrl_bench.core.plugins import declared_legacy_train, legacy_in_source
+    from zsrl_bench.launch.grid import load_grid
+    from zsrl_bench.records.runs import with_legacy_values
+
+    assert floor_of(list(load_grid("demo").methods)) == "uniform"
+    with pytest.raises(ValueError, match="exactly one floor"):
+        floor_of(["fb", "hilp"])
+    assert declared_legacy_train() == {"hilp": {"reward_set_redraw": False}}
+    assert with_legacy_values({"algorithm": "hilp"})["reward_set_redraw"] is False
+    assert "reward_set_redraw" not in with_legacy_values({"algorithm": "fb"})
+    assert with_legacy_values({"algorithm": "hilp", "reward_set_redraw": True})[
+        "reward_set_redraw"] is True  # a record that states it keeps it
+    source = '@register("m", C, "d", legacy_train={"x": 1})\nclass A: ...\n'
+    assert legacy_in_source(source) == {"m": {"x": 1}}

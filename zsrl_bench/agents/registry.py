@@ -9,11 +9,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from zsrl_bench.agents.plugins import PLUGIN_PACKAGE, declared_names
 from zsrl_bench.agents.protocol import Agent, MethodConfig
 from zsrl_bench.agents.ranges import check_ranges
 from zsrl_bench.core.config import build
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.plugins import PLUGIN_PACKAGE, declared_legacy_train, declared_names
 
 
 @dataclass(frozen=True)
@@ -25,6 +25,8 @@ class AlgorithmSpec:
     agent_cls: type[Agent]
     description: str
     floor: bool = False  # a baseline that learns nothing (uniform): no learning contract
+    # how records written before a train option existed behaved for this method
+    legacy_train: Mapping[str, Any] | None = None
 
 
 _REGISTRY: dict[str, AlgorithmSpec] = {}
@@ -34,10 +36,12 @@ _PLUGINS_LOADED = False
 A = TypeVar("A", bound=type)
 
 
-def register(name: str, config_cls: type, description: str = "", floor: bool = False
-             ) -> Callable[[A], A]:
+def register(name: str, config_cls: type, description: str = "", floor: bool = False,
+             legacy_train: Mapping[str, Any] | None = None) -> Callable[[A], A]:
     """Class decorator: ``@register("fb", FBConfig, "Forward-backward")`` on an Agent subclass;
-    ``floor=True`` marks a baseline that learns nothing (e.g. uniform random actions)."""
+    ``floor=True`` marks a baseline that learns nothing (e.g. uniform random actions);
+    ``legacy_train``: a literal dict of the train options this method's records written before
+    those options existed ran with (``with_legacy_values`` reads it from the source)."""
 
     if not (isinstance(config_cls, type) and issubclass(config_cls, MethodConfig)):
         raise TypeError(f"algorithm {name!r}: its config {config_cls!r} must be a dataclass "
@@ -50,7 +54,8 @@ def register(name: str, config_cls: type, description: str = "", floor: bool = F
         if name in _REGISTRY and _REGISTRY[name].agent_cls is not agent_cls:
             raise ValueError(f"algorithm {name!r} is registered twice "
                              f"({_REGISTRY[name].agent_cls.__module__} and {agent_cls.__module__})")
-        _REGISTRY[name] = AlgorithmSpec(name, config_cls, agent_cls, description, floor)
+        _REGISTRY[name] = AlgorithmSpec(name, config_cls, agent_cls, description, floor,
+                                        legacy_train)
         return agent_cls
 
     return wrap
@@ -76,13 +81,19 @@ def load_plugins() -> None:
 def _check_declared() -> None:
     """Every plug-in's name must be readable from its source (``zsrl status`` reads it there,
     without importing torch): a name computed at run time is refused in one line."""
-    declared = declared_names()
+    declared, legacy = declared_names(), declared_legacy_train()
     for name, spec in _REGISTRY.items():
         module = spec.agent_cls.__module__
-        if module.startswith(f"{PLUGIN_PACKAGE}.") and name not in declared:
+        if not module.startswith(f"{PLUGIN_PACKAGE}."):
+            continue
+        if name not in declared:
             raise UserError(f"algorithm {name!r} ({module}): write its name as a string literal, "
                             f'@register("{name}", ...), so that commands which do not import '
                             f"the methods (zsrl status, zsrl report) find it")
+        if dict(spec.legacy_train or {}) != legacy.get(name, {}):
+            raise UserError(f"algorithm {name!r} ({module}): write legacy_train= as a literal "
+                            f"dict in its @register call, so that readers of old records find "
+                            f"it without importing the methods")
 
 
 def names() -> list[str]:

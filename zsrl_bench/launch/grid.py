@@ -18,9 +18,9 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from zsrl_bench.agents.plugins import declared_names
 from zsrl_bench.core.config import ConfigError, build
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.plugins import declared_names
 from zsrl_bench.records.runs import PROTOCOL_VERSION, method_label
 from zsrl_bench.training.config import (
     TrainConfig,
@@ -364,6 +364,6 @@ def fields_of(cls: type) -> list[str]:
 def unregistered(spec: GridSpec) -> list[str]:
     """Methods of the grid that no plug-in declares (``zsrl status`` shows their cells as
     unregistered; ``zsrl grid`` refuses them: ``launch.launcher.check_methods``); read from the
-    plug-ins' source, so no torch (``agents/plugins.py``; the registry checks it matches)."""
+    plug-ins' source, so no torch (``core/plugins.py``; the registry checks it matches)."""
     known = set(declared_names())
     return [m for m in spec.methods if m not in known]

@@ -11,11 +11,11 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from zsrl_bench.agents.plugins import declared_names
 from zsrl_bench.core import signals
 from zsrl_bench.core.config import check_counts, option
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.paths import results_root
+from zsrl_bench.core.plugins import declared_names
 from zsrl_bench.launch.cell_state import ON_STALE
 from zsrl_bench.launch.grid import Cell, GridSpec
 from zsrl_bench.launch.local_workers import (

@@ -28,6 +28,7 @@ import yaml
 
 from zsrl_bench.core.atomic import atomic_open, write_json, write_text
 from zsrl_bench.core.errors import UserError
+from zsrl_bench.core.plugins import declared_legacy_train
 
 # The evaluation protocol this harness runs: bumped by every change that makes numbers of one
 # version incomparable with another's (CHANGELOG.md, "Protocol"); grid files state theirs and
@@ -183,16 +184,13 @@ def regime_name(subsample: int | None) -> str:
 # config.yaml written before a field existed: the value that field's behaviour had then (a
 # missing key not listed here reads as the field's default)
 LEGACY_TRAIN_VALUES: dict[str, Any] = {"reward_set_seed": 0}
-# methods whose runs, before reward_set_redraw existed, drew once per run where the field's
-# default (null: the reference's rule) now redraws at every evaluation
-LEGACY_SINGLE_DRAW_METHODS = ("hilp",)
 
 
 def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
-    """A config.yaml ``train`` section with the fields it predates filled in as they behaved."""
-    legacy = dict(LEGACY_TRAIN_VALUES)
-    if train.get("algorithm") in LEGACY_SINGLE_DRAW_METHODS:
-        legacy["reward_set_redraw"] = False
+    """A config.yaml ``train`` section with the fields it predates filled in as they behaved,
+    for every run and for its method (the method's ``legacy_train``, read from its source)."""
+    legacy = {**LEGACY_TRAIN_VALUES,
+              **declared_legacy_train().get(str(train.get("algorithm")), {})}
     return {**{k: v for k, v in legacy.items() if k not in train}, **train}
 
 

@@ -4,14 +4,18 @@ A method registers itself with ``@register("<name>", ...)`` in a module of the `
 package. Importing the plug-ins imports torch, which ``zsrl status`` and ``zsrl report`` do not
 need; so the declared names are read from the source (each ``register`` call's literal first
 argument), as Airflow's safe mode scans DAG files before importing them. The registry checks,
-once it does import them, that every plug-in name was declared this way.
+once it does import them, that every plug-in name was declared this way. A method's
+``legacy_train={...}`` (a literal dict: how records written before a train option existed
+behaved for it) is read the same way, for the readers of old records.
 """
 
 from __future__ import annotations
 
 import ast
+import functools
 import importlib.util
 from pathlib import Path
+from typing import Any
 
 PLUGIN_PACKAGE = "algorithms"  # where methods live; found by name, as entry points are
 
@@ -23,8 +27,8 @@ def plugin_folder() -> Path | None:
     return Path(locations[0]) if locations else None
 
 
-def names_in_source(source: str) -> list[str]:
-    """The literal names of the ``register("<name>", ...)`` calls in one module's source."""
+def _register_calls(source: str) -> list[ast.Call]:
+    """The ``register("<name>", ...)`` calls of one module's source with a literal name."""
     found = []
     for node in ast.walk(ast.parse(source)):
         if not isinstance(node, ast.Call) or not node.args:
@@ -34,7 +38,22 @@ def names_in_source(source: str) -> list[str]:
         first = node.args[0]
         if called == "register" and isinstance(first, ast.Constant) and isinstance(first.value,
                                                                                    str):
-            found.append(first.value)
+            found.append(node)
+    return found
+
+
+def names_in_source(source: str) -> list[str]:
+    """The literal names of the ``register("<name>", ...)`` calls in one module's source."""
+    return [call.args[0].value for call in _register_calls(source)]  # type: ignore[attr-defined]
+
+
+def legacy_in_source(source: str) -> dict[str, dict[str, Any]]:
+    """``{name: legacy_train}`` of the register calls that pass a literal ``legacy_train=``."""
+    found: dict[str, dict[str, Any]] = {}
+    for call in _register_calls(source):
+        for keyword in call.keywords:
+            if keyword.arg == "legacy_train":
+                found[call.args[0].value] = ast.literal_eval(keyword.value)  # type: ignore
     return found
 
 
@@ -49,3 +68,16 @@ def declared_names() -> dict[str, str]:
         for name in names_in_source(path.read_text(encoding="utf-8")):
             declared[name] = module.removesuffix(".__init__")
     return declared
+
+
+@functools.cache
+def declared_legacy_train() -> dict[str, dict[str, Any]]:
+    """``{name: {train option: value}}``: how each plug-in's records written before an option
+    existed behaved (read from the source, not imported; the registry checks it matches)."""
+    folder = plugin_folder()
+    if folder is None:
+        return {}
+    found: dict[str, dict[str, Any]] = {}
+    for path in sorted(folder.rglob("*.py")):
+        found.update(legacy_in_source(path.read_text(encoding="utf-8")))
+    return found
