@@ -75,10 +75,14 @@ def test_from_pretrained_acts_as_the_checkpoint_in_a_fresh_process(
     rewards = torch.rand(64, generator=gen).numpy()
     obs = torch.randn(5, loaded.obs_dim, generator=gen).numpy()
     np.savez(tmp_path / "inputs.npz", samples=samples, rewards=rewards, obs=obs)
+    # the same CPU threads as this process: bit for bit holds for one kernel configuration
     script = textwrap.dedent(f"""
         import sys
         import numpy as np
+        import torch
         from zsrl_bench.training.policy import ZeroShotPolicy
+
+        torch.set_num_threads({torch.get_num_threads()})
 
         inputs = np.load({str(tmp_path / "inputs.npz")!r})
         policy = ZeroShotPolicy.from_pretrained({str(out)!r})

@@ -101,7 +101,7 @@ def test_a_self_looping_episode_link_is_bad_input(capsys, tmp_path: Path,
 
 def test_an_interrupted_eval_does_not_advise_resuming(capsys, fb_run: Path,
                                                       monkeypatch) -> None:
-    import zsrl_bench.training.trainer as trainer_module
+    import zsrl_bench.training.reevaluate as trainer_module
 
     def stop(*args, **kwargs):
         raise KeyboardInterrupt
