@@ -62,3 +62,17 @@ def copy_dataset():
 def walker_copy(collected: dict[str, Path], tmp_path: Path) -> Path:
     """A private, writable copy of the walker dataset (under <tmp>/local/walker/random)."""
     return _copy_dataset(collected["walker"], tmp_path / "local" / "walker" / "random")
+
+
+# The fast tier (`make test-fast`): tests a measured run found slow (tests/slow_tests.txt,
+# written by scripts/slow_tests.py) and the real-cluster tests are marked `slow`.
+SLOW_LIST = Path(__file__).with_name("slow_tests.txt")
+SLOW_MODULES = ("tests/test_slurm_cluster.py",)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    slow = {line.strip() for line in SLOW_LIST.read_text().splitlines()
+            if line.strip() and not line.startswith("#")} if SLOW_LIST.is_file() else set()
+    for item in items:
+        if item.nodeid in slow or item.nodeid.startswith(SLOW_MODULES):
+            item.add_marker(pytest.mark.slow)
