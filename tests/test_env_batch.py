@@ -14,11 +14,11 @@ from zsrl_bench.training.evaluate import evaluate, make_eval_envs
 # steps compared per task: the DMC episodes are 1000 steps, jaco's 250
 STEPS = {"walker": 300, "quadruped": 150, "jaco": 250,  # jaco: to its time limit
          "point_mass_maze": 200, "cheetah": 150, "cartpole": 200}
-ALL_TASKS = [(d, t) for d in STEPS for t in get_domain(d).spec.tasks]
+ALL_TASKS = [(d, t) for d in STEPS for t in get_domain(d).spec.all_tasks]  # the field's too
 
 
 def test_every_lean_domain_task_is_covered() -> None:
-    assert len(ALL_TASKS) == 24 and set(LEAN_DOMAINS) == set(STEPS)
+    assert len(ALL_TASKS) == 27 and set(LEAN_DOMAINS) == set(STEPS)  # 24 of ExORL, 3 more
 
 
 @pytest.mark.parametrize("task", get_domain("point_mass_maze").spec.tasks)

@@ -7,7 +7,10 @@ normalisers and the environments themselves (each ``zsrl_bench/envs/<domain>.py`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+
+from zsrl_bench.core.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -16,7 +19,14 @@ class DomainSpec:
 
     Attributes:
         name: domain name (``walker``).
-        tasks: the domain's evaluation tasks, in the paper's order.
+        tasks: the domain's evaluation tasks, in the paper's order: ExORL's set, what a run
+            evaluates when it names none.
+        more_tasks: the tasks the 2025-26 papers also score (HILP, TD-JEPA), selectable by name
+            (``tasks=[spin]``) but not in the default set, so grids and records keep their
+            meaning.
+        task_sets: named sets, ``((name, tasks), ...)``: ``tasks=[field]`` runs the field's
+            set for the domain (td_jepa_public ``metamotivo/envs/dmc_tasks/__init__.py``
+            ``ALL_TASKS``).
         obs_dim, action_dim, physics_dim: widths of observation, action and ``physics.get_state()``.
         episode_length: number of agent steps T of one episode.
         goal_conditioned: tasks are goals: z comes from a goal observation
@@ -42,6 +52,13 @@ class DomainSpec:
     max_return: float | None = None
     suite: str = "dmc"
     goal_states: bool = False
+    more_tasks: tuple[str, ...] = ()
+    task_sets: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+    @property
+    def all_tasks(self) -> tuple[str, ...]:
+        """Every task of the domain: ExORL's set, then the field's further tasks."""
+        return self.tasks + self.more_tasks
 
     @property
     def best_return(self) -> float:
@@ -52,9 +69,11 @@ class DomainSpec:
 _ROOMS = ("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right")
 DOMAIN_TABLE: dict[str, DomainSpec] = {spec.name: spec for spec in (
     DomainSpec("walker", ("stand", "walk", "run", "flip"), obs_dim=24, action_dim=6,
-               physics_dim=18, episode_length=1000),
+               physics_dim=18, episode_length=1000, more_tasks=("spin",),
+               task_sets=(("field", ("stand", "walk", "run", "spin")),)),
     DomainSpec("quadruped", ("stand", "walk", "run", "jump"), obs_dim=78, action_dim=12,
-               physics_dim=57, episode_length=1000),
+               physics_dim=57, episode_length=1000,
+               task_sets=(("field", ("stand", "walk", "run", "jump")),)),
     DomainSpec("jaco", _ROOMS, obs_dim=42, action_dim=9, physics_dim=18, episode_length=250),
     # Kitchen's tasks are its Minari datasets' subtask sets (envs/kitchen.py TASK_SETS)
     DomainSpec("kitchen", ("mixed", "partial"), obs_dim=30, action_dim=9, physics_dim=59,
@@ -63,7 +82,9 @@ DOMAIN_TABLE: dict[str, DomainSpec] = {spec.name: spec for spec in (
     DomainSpec("point_mass_maze", _ROOMS, obs_dim=4, action_dim=2, physics_dim=4,
                episode_length=1000, goal_states=True),
     DomainSpec("cheetah", ("run", "run_backward", "flip", "flip_backward"), obs_dim=17,
-               action_dim=6, physics_dim=18, episode_length=1000),
+               action_dim=6, physics_dim=18, episode_length=1000,
+               more_tasks=("walk", "walk_backward"),
+               task_sets=(("field", ("walk", "walk_backward", "run", "run_backward")),)),
     DomainSpec("cartpole", ("balance", "balance_sparse", "swingup", "swingup_sparse"),
                obs_dim=5, action_dim=1, physics_dim=4, episode_length=1000),
 )}
@@ -77,3 +98,21 @@ GOAL_STATE_DOMAINS: tuple[str, ...] = tuple(n for n, s in DOMAIN_TABLE.items() i
 def best_return(domain: str) -> float:
     """The largest possible return of ``domain``'s episodes (the report's normaliser)."""
     return DOMAIN_TABLE[domain].best_return
+
+
+def resolve_tasks(domain: str, tasks: Sequence[str]) -> list[str]:
+    """``tasks`` with every named set (``field``) replaced by its tasks, each checked to be a
+    task of ``domain``; an unknown name is one line listing the domain's tasks and sets."""
+    spec = DOMAIN_TABLE[domain]
+    sets = dict(spec.task_sets)
+    out: list[str] = []
+    for task in tasks:
+        for name in sets.get(task, (task,)):
+            if name not in spec.all_tasks:
+                known = ", ".join(spec.all_tasks)
+                named = f"; task sets: {', '.join(sets)}" if sets else ""
+                raise UserError(f"unknown task {name!r} for domain {domain}; known: {known}"
+                                f"{named}")
+            if name not in out:
+                out.append(name)
+    return out

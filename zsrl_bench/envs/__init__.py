@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from zsrl_bench.core.domains import resolve_tasks
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.envs import cartpole, cheetah, jaco, kitchen, point_mass_maze, quadruped, walker
 from zsrl_bench.envs.base import DomainEnv, DomainSpec, RewardFn
@@ -64,12 +65,10 @@ def get_domain(name: str) -> Domain:
 
 
 def check_tasks(domain: str, tasks: list[str] | tuple[str, ...]) -> list[str]:
-    """Validate task names of ``domain``; an unknown one lists the domain's tasks."""
-    known = get_domain(domain).spec.tasks
-    for task in tasks:
-        if task not in known:
-            raise UserError(f"unknown task {task!r} for domain {domain}; known: {', '.join(known)}")
-    return list(tasks)
+    """Validate task names of ``domain`` (a named set, ``field``, stands for its tasks); an
+    unknown one lists the domain's tasks and sets."""
+    get_domain(domain)
+    return resolve_tasks(domain, tasks)
 
 
 def make_env(domain: str, task: str, seed: int = 0) -> DomainEnv:

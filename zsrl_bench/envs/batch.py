@@ -232,7 +232,7 @@ class EnvBatch:
             self.substeps = [int(round(e._env.control_timestep() / e.physics.model.opt.timestep))
                              for e in self.envs]
         self._rk4 = model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        task_names = list(self.domain.spec.tasks)
+        task_names = list(self.domain.spec.all_tasks)
         self._task_index = np.array([task_names.index(t) for t in self.reward_tasks])
 
     def _bind_physics(self) -> None:
@@ -271,7 +271,8 @@ class EnvBatch:
             obs = np.concatenate([c[0] for c in chunks])
             inputs = np.concatenate([c[1] for c in chunks])
         by_task = self.domain.rewards_from_inputs(inputs)
-        table = np.stack([np.asarray(by_task[t], dtype=np.float64) for t in self.domain.spec.tasks])
+        table = np.stack([np.asarray(by_task[t], dtype=np.float64)
+                          for t in self.domain.spec.all_tasks])
         rewards = table[self._task_index[index], np.arange(len(index))]
         self._steps[index] += 1
         if self._composer:  # composer ends an episode when the physics time reaches the limit
@@ -332,7 +333,7 @@ class EnvBatch:
             if stale:
                 reset_next = (self.mujoco_pairs[0][1].time >= self._time_limit
                               if self._composer else steps >= step_limit)
-        names = self.domain.spec.tasks
+        names = self.domain.spec.all_tasks
         if not obs:
             return (np.zeros((0, self.domain.spec.obs_dim), np.float32),
                     {t: np.zeros(0) for t in names})

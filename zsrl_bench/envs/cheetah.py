@@ -1,5 +1,6 @@
 """Cheetah: dm_control's half-cheetah with ExORL's four tasks (run, run_backward, flip,
-flip_backward).
+flip_backward) and the field's walk and walk_backward (seohongpark/HILP and td_jepa_public
+``custom_dmc_tasks/cheetah.py``, ``_WALK_SPEED = 2``: run's reward at speed 2).
 
 run is the suite's task; the other three are ExORL's ``custom_dmc_tasks/cheetah.py``, on the
 suite's model (ExORL's copy differs only in the drawn size of the ground plane, which no physics
@@ -23,6 +24,7 @@ from zsrl_bench.envs.base import DomainEnv, RewardTask
 SPEC = DOMAIN_TABLE["cheetah"]
 
 RUN_SPEED = 10.0
+WALK_SPEED = 2.0
 SPIN_SPEED = 5.0
 _TIME_LIMIT = 10.0
 
@@ -44,6 +46,7 @@ def rewards_from_inputs(inputs: np.ndarray) -> dict[str, Any]:
                          sigmoid="linear")
 
     return {"run": at_least(speed, RUN_SPEED), "run_backward": at_least(-speed, RUN_SPEED),
+            "walk": at_least(speed, WALK_SPEED), "walk_backward": at_least(-speed, WALK_SPEED),
             "flip": at_least(angular_momentum, SPIN_SPEED),
             "flip_backward": at_least(-angular_momentum, SPIN_SPEED)}
 

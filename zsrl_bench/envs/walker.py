@@ -1,4 +1,8 @@
-"""Walker: dm_control's planar walker with ExORL's four tasks (stand, walk, run, flip)."""
+"""Walker: dm_control's planar walker with ExORL's four tasks (stand, walk, run, flip) and the
+field's ``spin`` (td_jepa_public ``metamotivo/envs/dmc_tasks/walker.py``: the torso's angular
+momentum about y at least 10, linear from 0, and nothing else: no standing term; its module's
+``_SPIN_SPEED = 5`` is flip's bound, the spin branch states 10). Same model and initial state as
+the suite's (td_jepa_public's walker.xml differs only in its include paths)."""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ STAND_HEIGHT = 1.2
 WALK_SPEED = 1.0
 RUN_SPEED = 8.0
 SPIN_SPEED = 5.0
+SPIN_TASK_SPEED = 10.0  # the field's `spin` (see the module doc)
 _TIME_LIMIT = 25.0
 _CONTROL_TIMESTEP = 0.025
 
@@ -50,6 +55,8 @@ def rewards_from_inputs(inputs: np.ndarray) -> dict[str, Any]:
         "walk": stand * (5.0 * moving(WALK_SPEED) + 1.0) / 6.0,
         "run": stand * (5.0 * moving(RUN_SPEED) + 1.0) / 6.0,
         "flip": stand * (5.0 * spin + 1.0) / 6.0,
+        "spin": tolerance(angular_momentum_y, (SPIN_TASK_SPEED, float("inf")),
+                          margin=SPIN_TASK_SPEED, value_at_margin=0.0, sigmoid="linear"),
     }
 
 

@@ -46,7 +46,8 @@ class TrainConfig:
     log_every: int = option(1000, "updates between train.csv rows (and the NaN check)")
     subsample: int | None = option(None, "e.g. 100000: the paper's uniform transition subsample")
     max_episodes: int | None = option(None, "keep only the first N sorted episodes")
-    tasks: list[str] = option(help="evaluation tasks; default: the domain's four", factory=list)
+    tasks: list[str] = option(help="evaluation tasks, or a named set ([field]: the 2025-26 "
+                                   "papers' set); default: ExORL's four", factory=list)
     reward_set_size: int = option(REWARD_SET_SIZE, "labelled samples for z inference per task")
     reward_set_seed: int | None = option(None, "seed of the reward-inference draw; None: the "
                                                "run's seed (as the references); 0: one draw "

@@ -94,7 +94,9 @@ def expected_config_yaml(cfg: TrainConfig) -> str:
 def run_tasks(cfg: TrainConfig) -> list[str]:
     """The tasks a run evaluates (and a single-task reference trains): ``tasks``, else its
     domain's for the dataset."""
-    return list(cfg.tasks) or list(get_domain(cfg.domain).tasks_for(cfg.dataset))
+    if cfg.tasks:  # a named set (tasks=[field]) stands for its tasks
+        return check_tasks(cfg.domain, cfg.tasks)
+    return list(get_domain(cfg.domain).tasks_for(cfg.dataset))
 
 
 class Trainer:
