@@ -25,6 +25,7 @@ from zsrl_bench.data.exorl import DatasetError, episode_files, episode_rows, rea
 from zsrl_bench.envs import DomainSpec
 
 SUBSAMPLE_SEED = 42  # the paper's 100k subsample uses a fixed seed, independent of the run seed
+HELDOUT_SEED = 0  # one held-out split for every method and seed, as a separate validation set
 _CACHE_VERSION = 2  # 2: episodes are checked finite when the cache is built
 _ARRAYS = ("observations", "actions", "physics", "episode_starts")
 
@@ -227,23 +228,54 @@ def subsample_indices(num_transitions: int, size: int, seed: int = SUBSAMPLE_SEE
     return np.sort(np.random.default_rng(seed).choice(num_transitions, size, replace=False))
 
 
+def heldout_episodes(episode_end: np.ndarray, size: int, seed: int = HELDOUT_SEED
+                     ) -> np.ndarray:
+    """[N] bool: the transitions of whole episodes, drawn in a seeded random order until they
+    hold at least ``size`` transitions (``episode_end`` [N]: each transition's episode). Whole
+    episodes, so no held-out state sits one step from a training state (one-step FB's
+    validation set is a separate collection)."""
+    episodes, counts = np.unique(episode_end, return_counts=True)
+    if size >= len(episode_end) or len(episodes) < 2:
+        raise DatasetError(f"heldout_size={size}: the dataset's {len(episode_end)} transitions "
+                           f"in {len(episodes)} episode(s) leave nothing to train on; use a "
+                           f"smaller heldout_size or a larger dataset")
+    order = np.random.default_rng(seed).permutation(len(episodes))
+    taken = order[:int(np.searchsorted(np.cumsum(counts[order]), size)) + 1]
+    if len(taken) == len(episodes):
+        raise DatasetError(f"heldout_size={size} takes every episode of the dataset; use a "
+                           f"smaller heldout_size")
+    return np.isin(episode_end, episodes[taken])
+
+
 class OfflineDataset:
     """Transitions of one dataset as torch tensors on a device, sampled in batches.
+
+    ``heldout``: that many transitions (whole episodes, :func:`heldout_episodes`) are kept out
+    of training, before the subsample, and serve the reward-inference set alone.
 
     Attributes:
         observations: [R, o] float32, actions: [R, a] float32 (all stored rows).
         rows: [N] int64 next-state row of every usable transition.
+        heldout_rows_np: [H] int64 next-state rows of the held-out transitions (None: no
+            split).
         episode_end: [N] int64 last row of each transition's episode (for future-state goals).
         rewards: [R, T] float32 per-row rewards of T tasks once ``attach_rewards`` was called
             (single-task methods), else None; batches then carry ``reward`` [N, T].
     """
 
     def __init__(self, raw: RawDataset, device: str | torch.device = "cpu",
-                 subsample: int | None = None):
+                 subsample: int | None = None, heldout: int | None = None):
         self.raw = raw
         self.device = torch.device(device)
         index = transition_index(raw)
         rows, episode_end = index["transition_rows"], index["episode_end"]
+        self.heldout_rows_np: np.ndarray | None = None
+        self.heldout_episodes = 0
+        if heldout:
+            held = heldout_episodes(np.asarray(episode_end), heldout)
+            self.heldout_rows_np = np.asarray(rows[held])
+            self.heldout_episodes = len(np.unique(np.asarray(episode_end)[held]))
+            rows, episode_end = np.asarray(rows[~held]), np.asarray(episode_end[~held])
         if subsample:
             picks = subsample_indices(len(rows), subsample)
             rows, episode_end = rows[picks], episode_end[picks]
@@ -266,6 +298,12 @@ class OfflineDataset:
 
     def __len__(self) -> int:
         return len(self.rows_np)
+
+    @property
+    def inference_rows_np(self) -> np.ndarray:
+        """[M] the next-state rows reward-inference samples are drawn from: the held-out
+        transitions when there is a split, else the training ones."""
+        return self.rows_np if self.heldout_rows_np is None else self.heldout_rows_np
 
     @property
     def obs_dim(self) -> int:
@@ -295,8 +333,16 @@ class OfflineDataset:
                 "action_mean": act.mean(0), "action_std": act.std(0)}
 
     def describe(self) -> dict[str, object]:
-        return {"episodes": self.raw.num_episodes, "rows": int(self.raw.observations.shape[0]),
-                "transitions": len(self), "obs_dim": self.obs_dim, "action_dim": self.action_dim}
+        out: dict[str, object] = {"episodes": self.raw.num_episodes,
+                                  "rows": int(self.raw.observations.shape[0]),
+                                  "transitions": len(self), "obs_dim": self.obs_dim,
+                                  "action_dim": self.action_dim}
+        if self.heldout_rows_np is not None:
+            out["heldout"] = {"transitions": len(self.heldout_rows_np),
+                              "episodes": self.heldout_episodes, "seed": HELDOUT_SEED,
+                              "rule": "whole episodes in a seeded random order, before the "
+                                      "subsample; never trained on"}
+        return out
 
 
 def dataset_fingerprint(raw: RawDataset) -> str:

@@ -38,9 +38,10 @@ def reward_set_rows(dataset: OfflineDataset, size: int = REWARD_SET_SIZE,
                     seed: int = REWARD_SET_SEED, draw_order: bool = False) -> np.ndarray:
     """[n] next-state rows of the reward set (n = min(size, transitions)): sorted, or in the
     order they were drawn (``draw_order``; the same rows)."""
-    count = min(size, len(dataset))
-    picks = np.random.default_rng(seed).choice(len(dataset), count, replace=False)
-    rows = dataset.rows_np[picks]
+    pool = dataset.inference_rows_np  # the held-out transitions when the run has a split
+    count = min(size, len(pool))
+    picks = np.random.default_rng(seed).choice(len(pool), count, replace=False)
+    rows = pool[picks]
     return rows if draw_order else np.sort(rows)
 
 

@@ -197,9 +197,13 @@ def with_legacy_values(train: dict[str, Any]) -> dict[str, Any]:
 def reward_set_rule(train: dict[str, Any], redrawn: bool = False) -> str:
     """How a run's reward-inference set was drawn: ``run seed`` or ``fixed seed N``, with
     ``, per evaluation`` when each evaluation drew its own (``redrawn``: the rule the trainer
-    resolved, meta.json ``reward_set_redraw``)."""
-    seed = with_legacy_values(train).get("reward_set_seed")
+    resolved, meta.json ``reward_set_redraw``), and ``, held out (N)`` for samples drawn from
+    N held-out transitions (``reward_set_source=heldout``)."""
+    train = with_legacy_values(train)
+    seed = train.get("reward_set_seed")
     rule = "run seed" if seed is None else f"fixed seed {seed}"
+    if train.get("reward_set_source") == "heldout":
+        rule += f", held out ({train.get('heldout_size')})"
     return rule + (", per evaluation" if redrawn else "")
 
 

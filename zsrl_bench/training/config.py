@@ -52,6 +52,14 @@ class TrainConfig:
     reward_set_seed: int | None = option(None, "seed of the reward-inference draw; None: the "
                                                "run's seed (as the references); 0: one draw "
                                                "for every run (this project's former rule)")
+    reward_set_source: str = option("train", "where reward-inference samples come from: train "
+                                             "(the training transitions, the papers' rule) | "
+                                             "heldout (whole episodes never trained on, "
+                                             "heldout_size transitions, as one-step FB's "
+                                             "validation set)")
+    heldout_size: int = option(100_000, "with reward_set_source=heldout: transitions held out "
+                                        "(whole episodes, one seeded split for every run, "
+                                        "before the subsample)")
     reward_set_redraw: bool | None = option(None, "draw the reward-inference set anew at "
                                                   "every evaluation (seeded by the draw's seed "
                                                   "and the step); null: as the method's "
@@ -160,7 +168,9 @@ class ExportConfig:
 
 # options that count something: each must be >= 1 (None allowed where the field is optional)
 COUNTS = ("steps", "eval_every", "eval_episodes", "log_every", "reward_set_size",
-          "checkpoint_every", "subsample", "max_episodes", "eval_workers", "threads")
+          "heldout_size", "checkpoint_every", "subsample", "max_episodes", "eval_workers",
+          "threads")
+REWARD_SET_SOURCES = ("train", "heldout")
 
 
 # the names the trainer knows, kept here (no simulator import) so that dry runs check them;
@@ -213,6 +223,8 @@ def check_train_config(cfg: TrainConfig) -> None:
                        cfg.replicate_resimulated_rewards, cfg.replicate_stale_reward_set)
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    if cfg.reward_set_source not in REWARD_SET_SOURCES:
+        raise ConfigError(f"reward_set_source={cfg.reward_set_source}: use train or heldout")
     if cfg.matmul_precision not in ("highest", "high", "medium"):
         raise ConfigError(f"matmul_precision={cfg.matmul_precision}: use highest, high or medium")
     if cfg.compile_backend not in COMPILE_BACKENDS:

@@ -56,15 +56,19 @@ from zsrl_bench.training.task_contexts import TaskContexts, attach_task_rewards,
 from zsrl_bench.training.tracking import Tracker, make_tracker
 
 
-def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int, reward_set: bool) -> None:
-    """The batch and the reward-inference set must fit in the dataset's transitions."""
+def check_sizes(cfg: TrainConfig, batch_size: int, transitions: int,
+                inference_pool: int | None) -> None:
+    """The batch must fit in the training transitions, the reward-inference set (when z comes
+    from rewards) in the ``inference_pool`` transitions it is drawn from (the held-out ones
+    with ``reward_set_source=heldout``)."""
     if not 1 <= batch_size <= transitions:
         raise ConfigError(f"batch_size={batch_size} (agent.batch_size=) must be between 1 and the "
                           f"dataset's {transitions} transitions")
-    if reward_set and cfg.reward_set_size > transitions:
-        raise ConfigError(f"reward_set_size={cfg.reward_set_size} exceeds the dataset's "
-                          f"{transitions} transitions; pass reward_set_size={transitions} or "
-                          f"fewer, or use a larger dataset")
+    if inference_pool is not None and cfg.reward_set_size > inference_pool:
+        where = ("held-out" if cfg.reward_set_source == "heldout" else "dataset's")
+        raise ConfigError(f"reward_set_size={cfg.reward_set_size} exceeds the {where} "
+                          f"{inference_pool} transitions; pass reward_set_size={inference_pool} "
+                          f"or fewer, or use a larger dataset")
 
 
 def algorithm_config(cfg: TrainConfig) -> MethodConfig:
@@ -145,9 +149,11 @@ class Trainer:
         cfg = self.cfg
         raw = load_dataset_raw(cfg.source, cfg.domain, cfg.dataset, data_root(cfg.data_root),
                                self.domain.spec, cfg.max_episodes)
-        self.dataset = OfflineDataset(raw, self.device, cfg.subsample)
+        heldout = cfg.heldout_size if cfg.reward_set_source == "heldout" else None
+        self.dataset = OfflineDataset(raw, self.device, cfg.subsample, heldout)
         check_sizes(cfg, self.algo_cfg.batch_size, len(self.dataset),
-                    self.context_kind == "rewards")
+                    len(self.dataset.inference_rows_np) if self.context_kind == "rewards"
+                    else None)
         if self.context_kind == "task":  # a learner of its tasks trains on their rewards
             attach_task_rewards(self.dataset, raw, self.dataset_path, cfg.domain, self.tasks,
                                 self.reward_of)
