@@ -22,7 +22,7 @@ from typing import Any
 import pandas as pd
 
 from analysis import tables
-from analysis.protocol_text import protocol_items
+from analysis.protocol_text import protocol_items, span
 from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, REFERENCE_STEPS
 from analysis.store import POOL_IGNORED, flatten_config
 from zsrl_bench.core.atomic import write_text
@@ -143,12 +143,6 @@ def _badge(protocol: str) -> Html:
     return Html(f"{_label(protocol)} {_esc(PROTOCOL_TITLES[protocol])}")
 
 
-def _span(values: Iterable[int]) -> str:
-    """``10`` or ``4–10``."""
-    values = sorted(set(values))
-    return f"{values[0]:,}" if len(values) == 1 else f"{values[0]:,}–{values[-1]:,}"
-
-
 def regime_data(regime: str) -> str:
     """What a regime's data is: ``full`` is every transition of each dataset."""
     return "whole datasets, not subsampled" if regime == "full" else \
@@ -167,7 +161,7 @@ def _data_text(page: Page, metas: Sequence[Mapping[str, Any]]) -> str:
             sizes.add(int(size))
     texts = []
     for (source, dataset), (domains, sizes) in sorted(found.items()):
-        size = f"; {_span(sizes)} transitions per run" if sizes else ""
+        size = f"; {span(sizes)} transitions per run" if sizes else ""
         texts.append(f"{SOURCES.get(source, source)} {dataset} "
                      f"({', '.join(tables.ordered(domains, 'domain'))}{size})")
     regimes = ", ".join(f"{r} ({regime_data(r)})" for r in page.regimes)

@@ -3,7 +3,7 @@ report.html as a list, so the two never say different things."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from analysis import tables
@@ -17,13 +17,19 @@ class ProtocolItem:
     text: str
 
 
+def span(values: Iterable[int]) -> str:
+    """``10``, ``4–10``, or ``none``."""
+    counts = sorted(set(values))
+    if not counts:
+        return "none"
+    return f"{counts[0]:,}" if len(counts) == 1 else f"{counts[0]:,}–{counts[-1]:,}"
+
+
 def protocol_items(max_returns: Mapping[str, float], episodes: Sequence[int], reps: int,
                    curve_reps: int, seed: int) -> list[ProtocolItem]:
     """The evaluation and aggregation protocol of a report, statement by statement."""
     tops = ", ".join(f"{tables.display(d, 'domain')} {v:g}" for d, v in max_returns.items())
-    counts = sorted(set(episodes))
-    shown = ("none" if not counts else f"{counts[0]:,}" if len(counts) == 1
-             else f"{counts[0]:,}–{counts[-1]:,}")
+    shown = span(episodes)
     return [
         ProtocolItem("best", "per cell (method, domain, dataset, regime), the evaluation step "
                              "whose seed-averaged domain score is highest (ties: the earliest); "

@@ -121,3 +121,14 @@ def test_a_method_that_cannot_compile_is_refused_with_its_reason(
                                         r"compiled graphs \(its update syncs with the host\)"):
         Trainer(TrainConfig(algorithm="fb", domain="walker", compile_update=True,
                             run_dir=str(tmp_path / "run")))
+
+
+def test_a_sweep_refuses_compile_update_for_such_a_method_before_it_starts(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    from zsrl_bench import cli
+
+    monkeypatch.setattr(registry.get("fb").config_cls, "COMPILE_UNSUPPORTED", "host syncs")
+    assert cli.main(["train", "-m", "algorithm=fb,vcfb", "compile_update=true",
+                     "dry_run=true"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "fb's update cannot run as compiled graphs (host syncs)" in err[0]

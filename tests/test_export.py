@@ -154,3 +154,32 @@ def test_a_broken_folder_is_one_line(fb_export: tuple[Path, Path], tmp_path: Pat
         ZeroShotPolicy.from_pretrained(broken)
     with pytest.raises(ValueError, match="no dataset rows to label"):
         ZeroShotPolicy.from_pretrained(out).infer_z(reward=lambda physics: 0.0)
+
+
+def test_out_may_not_overlap_the_run_nor_replace_other_files(
+        fb_export: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """overwrite=true replaces an export, never the run or a folder of other files."""
+    run, _ = fb_export
+    for out in (run, run.parent, run / "model"):
+        assert export(run, out, "overwrite=true") == 2
+        assert "overlaps the run" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert (run / "checkpoints" / "latest.pt").is_file()
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "mine.txt").write_text("keep me")
+    assert export(run, other, "overwrite=true") == 2
+    assert "holds other files than a zsrl export" in capsys.readouterr().err
+    assert (other / "mine.txt").read_text() == "keep me"
+
+
+def test_export_needs_the_checkpoint_not_the_dataset(walker_root: Path, tmp_path: Path) -> None:
+    """The widths come from the domain table: a run whose data has moved still exports."""
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(walker_root, data)
+    run = tmp_path / "run"
+    train("fb", data, run)
+    shutil.rmtree(data)
+    assert export(run, tmp_path / "model") == 0
+    assert json.loads((tmp_path / "model" / "config.json").read_text())["obs_dim"] == 24

@@ -88,3 +88,13 @@ def test_the_demo_finds_its_floor_and_old_records_their_method_rules() -> None:
         "reward_set_redraw"] is True  # a record that states it keeps it
     source = '@register("m", C, "d", legacy_train={"x": 1})\nclass A: ...\n'
     assert legacy_in_source(source) == {"m": {"x": 1}}
+
+
+def test_a_legacy_train_that_is_no_literal_is_one_line() -> None:
+    from zsrl_bench.core.errors import UserError
+    from zsrl_bench.core.plugins import legacy_in_source
+
+    assert legacy_in_source('@register("m", C, legacy_train=None)\nclass A: ...\n') == {}
+    with pytest.raises(UserError, match=r"x.py: @register\('m', ...\) legacy_train= must be a "
+                                        r"literal dict"):
+        legacy_in_source('@register("m", C, legacy_train=VALUES)\nclass A: ...\n', "x.py")

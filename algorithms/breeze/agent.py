@@ -222,7 +222,6 @@ class BreezeAgent(Agent):
     ``seed`` inside ``fork_rng``. Same seed -> bit-identical runs on CPU, across save/load too.
     """
 
-
     def __init__(self, cfg: BreezeConfig, obs_dim: int, action_dim: int,
                  device: str | torch.device, seed: int) -> None:
         super().__init__(cfg, obs_dim, action_dim, device, seed)  # cfg, device, generator

@@ -30,7 +30,8 @@ class MemoryCost:
 
     ``process_gib``: peak RSS at the method's default settings without its dataset, measured
     with ``benchmarks/train_speed.py`` (batch 512, walker's widths), rounded up; None: not
-    measured (the estimate then takes the largest measured method's). ``copies_observations``:
+    measured (the estimate then takes the largest measured method's). A config deriving from
+    another method's inherits its cost: state your own once measured. ``copies_observations``:
     whether :meth:`Agent.prepare` computes ``dataset.statistics()`` (a one-off copy of the
     observations and actions of every transition).
     """
@@ -72,7 +73,6 @@ class MethodConfig:
 
 #: the kinds of task context: labelled samples, a goal observation, or the task's name alone
 ContextKind = Literal["rewards", "goal", "task"]
-CONTEXT_KINDS: tuple[str, ...] = ("rewards", "goal", "task")
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ class Agent(abc.ABC):
     #: A method that takes ``task`` is a single-task learner
     #: (:class:`~zsrl_bench.agents.single_task.SingleTaskAgent`): built with the run's tasks and
     #: trained on their rewards.
-    contexts: ClassVar[tuple[str, ...]] = ("rewards", "goal")
+    contexts: ClassVar[tuple[ContextKind, ...]] = ("rewards", "goal")
     #: True when the z of a goal depends on the current state (HILP, SF: phi(g) - phi(s)); the
     #: evaluator then calls :meth:`infer_z_from_goal_at` at every step of a goal task
     goal_z_per_step: ClassVar[bool] = False

@@ -126,6 +126,15 @@ def build_agent(name: str, cfg: MethodConfig, obs_dim: int, action_dim: int,
     return agent_cls(cfg, obs_dim, action_dim, device, seed, **extra)
 
 
+def check_compilable(name: str, compile_update: bool) -> None:
+    """``compile_update=true`` on a method whose config states it cannot compile
+    (``MethodConfig.COMPILE_UNSUPPORTED``) is one line with its reason."""
+    unsupported = get(name).config_cls.COMPILE_UNSUPPORTED
+    if compile_update and unsupported:
+        raise UserError(f"compile_update=true: {name}'s update cannot run as compiled graphs "
+                        f"({unsupported}); run it without the switch")
+
+
 def method_layers(name: str, domain: str, dataset: str, regime: str,
                   preset: str | None) -> list[dict[str, Any]]:
     """The layers between a method's field defaults and ``agent.*`` overrides: its per-run

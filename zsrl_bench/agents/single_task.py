@@ -13,12 +13,12 @@ which changes which transitions each sees, not its update.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from torch import nn
 
-from zsrl_bench.agents.protocol import Agent, TaskContext
+from zsrl_bench.agents.protocol import Agent, ContextKind, TaskContext
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.data.batch import Batch
 
@@ -48,7 +48,7 @@ class SingleTaskAgent(Agent):
     set for it. Subclasses build their per-task networks and implement ``update`` on
     ``batch.reward[:, t]`` for each task t; z is the task's one-hot (:meth:`z_for_task`)."""
 
-    contexts = ("task",)
+    contexts: ClassVar[tuple[ContextKind, ...]] = ("task",)
 
     def __init__(self, cfg: Any, obs_dim: int, action_dim: int, device: str | torch.device,
                  seed: int, tasks: Sequence[str] = ("task",)) -> None:

@@ -95,15 +95,22 @@ DMC_DOMAINS: tuple[str, ...] = tuple(n for n, s in DOMAIN_TABLE.items() if s.sui
 GOAL_STATE_DOMAINS: tuple[str, ...] = tuple(n for n, s in DOMAIN_TABLE.items() if s.goal_states)
 
 
+def domain_spec(domain: str) -> DomainSpec:
+    """``domain``'s row; an unknown name is one line listing the known ones."""
+    if domain not in DOMAIN_TABLE:
+        raise UserError(f"unknown domain {domain!r}; known: {', '.join(DOMAIN_TABLE)}")
+    return DOMAIN_TABLE[domain]
+
+
 def best_return(domain: str) -> float:
     """The largest possible return of ``domain``'s episodes (the report's normaliser)."""
-    return DOMAIN_TABLE[domain].best_return
+    return domain_spec(domain).best_return
 
 
 def resolve_tasks(domain: str, tasks: Sequence[str]) -> list[str]:
     """``tasks`` with every named set (``field``) replaced by its tasks, each checked to be a
     task of ``domain``; an unknown name is one line listing the domain's tasks and sets."""
-    spec = DOMAIN_TABLE[domain]
+    spec = domain_spec(domain)
     sets = dict(spec.task_sets)
     out: list[str] = []
     for task in tasks:

@@ -17,6 +17,8 @@ import importlib.util
 from pathlib import Path
 from typing import Any
 
+from zsrl_bench.core.errors import UserError
+
 PLUGIN_PACKAGE = "algorithms"  # where methods live; found by name, as entry points are
 
 
@@ -47,13 +49,25 @@ def names_in_source(source: str) -> list[str]:
     return [call.args[0].value for call in _register_calls(source)]  # type: ignore[attr-defined]
 
 
-def legacy_in_source(source: str) -> dict[str, dict[str, Any]]:
-    """``{name: legacy_train}`` of the register calls that pass a literal ``legacy_train=``."""
+def legacy_in_source(source: str, where: str = "<source>") -> dict[str, dict[str, Any]]:
+    """``{name: legacy_train}`` of the register calls that pass ``legacy_train=`` (a literal
+    dict, or None); anything else is one line naming ``where`` and the method."""
     found: dict[str, dict[str, Any]] = {}
     for call in _register_calls(source):
+        name = call.args[0].value  # type: ignore[attr-defined]
         for keyword in call.keywords:
-            if keyword.arg == "legacy_train":
-                found[call.args[0].value] = ast.literal_eval(keyword.value)  # type: ignore
+            if keyword.arg != "legacy_train":
+                continue
+            try:
+                value = ast.literal_eval(keyword.value)
+            except (ValueError, TypeError, SyntaxError):
+                value = ...
+            if value is not None and not isinstance(value, dict):
+                raise UserError(f"{where}: @register({name!r}, ...) legacy_train= must be a "
+                                f"literal dict (or None), so that readers of old records find "
+                                f"it without importing the methods")
+            if value:
+                found[name] = value
     return found
 
 
@@ -79,5 +93,5 @@ def declared_legacy_train() -> dict[str, dict[str, Any]]:
         return {}
     found: dict[str, dict[str, Any]] = {}
     for path in sorted(folder.rglob("*.py")):
-        found.update(legacy_in_source(path.read_text(encoding="utf-8")))
+        found.update(legacy_in_source(path.read_text(encoding="utf-8"), str(path)))
     return found

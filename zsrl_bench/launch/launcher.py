@@ -186,6 +186,7 @@ def check_cell_options(cells: list[Cell], missing: Sequence[str] = ()) -> None:
                 registry.method_config(c.algorithm, c.domain, c.dataset, cell.regime, c.preset,
                                        c.agent)
                 methods.add(method_key)
+            registry.check_compilable(c.algorithm, c.compile_update)
         except UserError as err:
             raise UserError(f"{cell.label()}: {err}") from None
 

@@ -162,8 +162,8 @@ class ExportConfig:
     out: str = option("", "the folder to write: config.json, model.safetensors, README.md")
     overwrite: bool = option(False, "replace an existing out= folder (once the new one is "
                                     "complete)")
-    device: str | None = option(None, "cpu | cuda | cuda:N to load the run on; default: the "
-                                      "run's")
+    device: str | None = option(None, "cpu | cuda | cuda:N to load the checkpoint on; "
+                                      "default: cpu")
 
 
 # options that count something: each must be >= 1 (None allowed where the field is optional)

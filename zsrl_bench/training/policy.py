@@ -54,8 +54,7 @@ class ZeroShotPolicy:
              data_root: str | None = None) -> ZeroShotPolicy:
         """The run in ``run_dir`` at its latest checkpoint (on ``device``; its dataset from
         ``data_root``, default: where it was trained from)."""
-        from zsrl_bench.training.reevaluate import saved_train_config
-        from zsrl_bench.training.trainer import Trainer  # the dataset and the reward sets
+        from zsrl_bench.training.reevaluate import restored_run, saved_train_config
 
         cfg = saved_train_config(run_dir)
         cfg.progress = False
@@ -63,9 +62,7 @@ class ZeroShotPolicy:
             cfg.device = device
         if data_root is not None:
             cfg.data_root = data_root
-        trainer = Trainer(cfg)
-        trainer.setup()
-        step = trainer.restore()
+        trainer, step = restored_run(cfg)  # the dataset too: reward= labels its rows
         return cls(trainer.agent, cfg.domain, step, trainer.tasks, trainer.dataset.obs_dim,
                    trainer.contexts.for_reward)
 

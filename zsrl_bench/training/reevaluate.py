@@ -15,7 +15,7 @@ from zsrl_bench.envs.custom_reward import load_reward
 from zsrl_bench.records.runs import EVAL_COLUMNS, RunRecord, with_legacy_values
 from zsrl_bench.training.config import EvalConfig, TrainConfig, check_device, check_threads
 from zsrl_bench.training.evaluate import TaskResult, evaluate
-from zsrl_bench.training.task_contexts import context_kind
+from zsrl_bench.training.task_contexts import context_kind, single_task_reward_refusal
 from zsrl_bench.training.trainer import Trainer, run_tasks
 
 
@@ -32,12 +32,17 @@ def saved_train_config(run_dir: str | os.PathLike) -> TrainConfig:
     return train_cfg
 
 
+def restored_run(train_cfg: TrainConfig) -> tuple[Trainer, int]:
+    """A run's trainer with its data, agent and task contexts, at its latest checkpoint."""
+    trainer = Trainer(train_cfg)
+    trainer.setup()
+    return trainer, trainer.restore()
+
+
 def _check_trained_tasks(cfg: EvalConfig, algorithm: str, trained: list[str]) -> None:
     """A learner of task contexts acts only for the tasks it trained; a user's reward needs z."""
     if cfg.reward:
-        raise UserError(f"reward={cfg.reward}: {algorithm} is a single-task reference; it acts "
-                        f"for the tasks it trained ({', '.join(trained)}) and infers no z from a "
-                        f"reward; evaluate a zero-shot method's run instead")
+        raise UserError(f"reward={cfg.reward}: {single_task_reward_refusal(algorithm, trained)}")
     unknown = [task for task in cfg.tasks or [] if task not in trained]
     if unknown:
         raise UserError(f"tasks={unknown}: {algorithm} at {cfg.run_dir} trained a learner for "
@@ -64,9 +69,7 @@ def run_eval(cfg: EvalConfig) -> None:
     if reward is not None:
         train_cfg.tasks = [train_cfg.tasks[0] if train_cfg.tasks else
                            get_domain(train_cfg.domain).spec.tasks[0]]
-    trainer = Trainer(train_cfg)
-    trainer.setup()
-    step = trainer.restore()
+    trainer, step = restored_run(train_cfg)
     # outputs keyed by what distinguishes them: the reward's file, a task set of its own
     folder = record.path / "reeval"
     video_dir = record.path / "videos"

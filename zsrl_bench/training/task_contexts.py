@@ -42,8 +42,16 @@ def context_kind(cfg: TrainConfig) -> str:
     if "task" in contexts:
         raise UserError(f"{cfg.algorithm} trains on task rewards; domain {cfg.domain}'s tasks "
                         f"are goals without them: use a DMC domain")
-    raise UserError(f"{cfg.algorithm} gets z from {', '.join(contexts)} contexts; domain "
-                    f"{cfg.domain} gives its tasks as {natural}s")
+    given = ("z_from_goal=true gives the tasks as goals" if natural == "goal" and not goal_domain
+             else f"domain {cfg.domain} gives its tasks as {natural}s")
+    raise UserError(f"{cfg.algorithm} gets z from {', '.join(contexts)} contexts; {given}")
+
+
+def single_task_reward_refusal(algorithm: str, tasks: list[str]) -> UserError:
+    """The one line that refuses a user's reward for a learner of task contexts."""
+    return UserError(f"{algorithm} is a single-task reference: it acts for the tasks it "
+                     f"trained ({', '.join(tasks)}) and infers no z from a reward; evaluate a "
+                     f"zero-shot method's run instead")
 
 
 def redraws_reward_set(cfg: TrainConfig) -> bool:
@@ -114,9 +122,7 @@ class TaskContexts:
         """The reward context of a user's reward function: the rows a task's reward set uses,
         labelled by it (named after the run's first task, whose environment it runs in)."""
         if self.kind == "task":
-            raise UserError(f"{self.cfg.algorithm} is a single-task reference: it acts for the "
-                            f"tasks it trained on ({', '.join(self.tasks)}), not for a new "
-                            f"reward")
+            raise single_task_reward_refusal(self.cfg.algorithm, self.tasks)
         if get_domain(self.cfg.domain).spec.goal_conditioned:
             raise UserError(f"domain {self.cfg.domain}'s tasks are goals: a reward= function "
                             f"needs a domain whose z comes from rewards")

@@ -117,10 +117,7 @@ class Trainer:
                             f"{torch.cuda.device_count()} GPU(s) (cuda:0 to cuda:"
                             f"{torch.cuda.device_count() - 1})")
         self.spec = registry.get(cfg.algorithm)
-        unsupported = self.spec.config_cls.COMPILE_UNSUPPORTED
-        if cfg.compile_update and unsupported:
-            raise UserError(f"compile_update=true: {cfg.algorithm}'s update cannot run as "
-                            f"compiled graphs ({unsupported}); run it without the switch")
+        registry.check_compilable(cfg.algorithm, cfg.compile_update)
         self._eval_envs: EnvBatch | None = None
         self.domain = get_domain(cfg.domain)
         self.tasks = check_tasks(cfg.domain, run_tasks(cfg))
