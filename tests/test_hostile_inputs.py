@@ -306,9 +306,11 @@ def test_moved_aside_records_are_history_not_runs(capsys, copy_of) -> None:
 
 
 def test_trainer_name_lists_match_the_domains_and_loaders() -> None:
+    from zsrl_bench.data.replay import REPLAYABLE_SOURCES, replayed_source
     from zsrl_bench.data.sources import HDF5_SOURCES
     from zsrl_bench.envs import DOMAINS
     from zsrl_bench.training.config import DOMAIN_NAMES, SOURCE_NAMES
 
     assert set(DOMAIN_NAMES) == set(DOMAINS)
-    assert set(SOURCE_NAMES) == {"exorl", "local", *HDF5_SOURCES}
+    assert set(SOURCE_NAMES) == {"exorl", "local", *HDF5_SOURCES,
+                                 *map(replayed_source, REPLAYABLE_SOURCES)}

@@ -99,6 +99,43 @@ def run_relabel(cfg: RelabelConfig) -> None:
 
 
 @dataclass
+class ReplayConfig:
+    source: str = option("exorl", "exorl | local: the dataset to replay (written to "
+                                  "<source>_replayed, the original untouched)")
+    domain: str = option("walker", " | ".join(SIMULATED_DOMAINS))
+    dataset: str = option("rnd", "dataset name (folder under <source>/<domain>/)")
+    pixels: bool = option(False, "also render every row to pixels [64, 64, 3] uint8")
+    workers: int = option(1, "worker processes (episodes are split among them)")
+    data_root: str | None = data_root_option()
+
+
+def run_replay(cfg: ReplayConfig) -> None:
+    check_counts(cfg, ("workers",))
+    if cfg.pixels:
+        from zsrl_bench.core.offscreen_gl import offscreen_gl_default
+
+        offscreen_gl_default()
+    from zsrl_bench.data.replay import DRIFT_ATOL, replay_dataset, replayed_source
+
+    began = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        print(f"\rreplay {cfg.domain}/{cfg.dataset}: episode {done}/{total}", end="",
+              file=sys.stderr, flush=True)
+
+    out, drifts = replay_dataset(data_root(cfg.data_root), cfg.source, cfg.domain, cfg.dataset,
+                                 cfg.pixels, cfg.workers, progress)
+    print(file=sys.stderr)
+    drifted = [d for d in drifts if d.first_drift_row is not None]
+    worst = max(drifts, key=lambda d: d.max_obs_drift)
+    print(f"replayed {len(drifts)} episodes -> {out} ({time.perf_counter() - began:.1f} s); "
+          f"train on it with source={replayed_source(cfg.source)}")
+    print(f"  drift: {len(drifted)} episode(s) with an observation off by more than "
+          f"{DRIFT_ATOL:g}; largest {worst.max_obs_drift:.3g} ({worst.episode}); per episode: "
+          f"{out / 'replay_report.csv'}")
+
+
+@dataclass
 class DatasetSummaryConfig:
     domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")

@@ -19,9 +19,11 @@ from zsrl_bench.cli.data_commands import (
     CollectConfig,
     DatasetSummaryConfig,
     RelabelConfig,
+    ReplayConfig,
     run_collect,
     run_dataset_summary,
     run_relabel,
+    run_replay,
 )
 from zsrl_bench.cli.download_command import DownloadConfig, run_download
 from zsrl_bench.cli.grid_commands import (
@@ -146,6 +148,8 @@ COMMANDS: dict[str, Command] = {
                               layer_keys=("agent",))),
     "relabel": Command("write per-task reward files from stored physics", run_relabel,
                        Schema("relabel", RelabelConfig)),
+    "replay": Command("re-simulate an ExORL-format dataset under the installed MuJoCo",
+                      run_replay, Schema("replay", ReplayConfig)),
     "dataset-summary": Command("coverage statistics and a figure of datasets",
                                run_dataset_summary,
                                Schema("dataset-summary", DatasetSummaryConfig)),

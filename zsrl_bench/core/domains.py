@@ -39,6 +39,7 @@ class DomainSpec:
             directly, every step re-simulable from stored physics); ``d4rl``: Franka Kitchen,
             whose datasets come from D4RL / Minari files.
         goal_states: reward tasks that also name a goal state (``z_from_goal=true``).
+        pixel_camera: the camera of rendered frames (ExORL's ``dmc.py``: quadruped 2, else 0).
     """
 
     name: str
@@ -54,6 +55,7 @@ class DomainSpec:
     goal_states: bool = False
     more_tasks: tuple[str, ...] = ()
     task_sets: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    pixel_camera: int = 0
 
     @property
     def all_tasks(self) -> tuple[str, ...]:
@@ -72,7 +74,7 @@ DOMAIN_TABLE: dict[str, DomainSpec] = {spec.name: spec for spec in (
                physics_dim=18, episode_length=1000, more_tasks=("spin",),
                task_sets=(("field", ("stand", "walk", "run", "spin")),)),
     DomainSpec("quadruped", ("stand", "walk", "run", "jump"), obs_dim=78, action_dim=12,
-               physics_dim=57, episode_length=1000,
+               physics_dim=57, episode_length=1000, pixel_camera=2,
                task_sets=(("field", ("stand", "walk", "run", "jump")),)),
     DomainSpec("jaco", _ROOMS, obs_dim=42, action_dim=9, physics_dim=18, episode_length=250),
     # Kitchen's tasks are its Minari datasets' subtask sets (envs/kitchen.py TASK_SETS)

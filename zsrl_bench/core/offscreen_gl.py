@@ -34,3 +34,26 @@ def offscreen_gl_default() -> None:
         if ctypes.util.find_library(library):
             os.environ["MUJOCO_GL"] = backend
             return
+
+
+class NoOffscreenGL(UserError):
+    """No offscreen OpenGL context could be made; the message says what to install."""
+
+
+def install_hint(then: str) -> str:
+    """What to install and set, then what happened meanwhile (``then``)."""
+    return ("install EGL (Debian: libegl1) or OSMesa (libosmesa6) and run with MUJOCO_GL=egl "
+            f"or MUJOCO_GL=osmesa; {then}")
+
+
+def check_offscreen_gl(what: str, hint: str) -> None:
+    """Refuse in one line (``what``: the option that asked, ``hint``: :func:`install_hint`),
+    before any GL context exists (a half-made one fails again at exit), when the chosen
+    backend's library is missing or nothing offscreen is chosen."""
+    backend = os.environ.get("MUJOCO_GL", "").lower()
+    if backend in GL_LIBRARIES and not ctypes.util.find_library(GL_LIBRARIES[backend]):
+        raise NoOffscreenGL(f"{what}: MUJOCO_GL={backend} but lib{GL_LIBRARIES[backend]} is "
+                            f"not installed; {hint}")
+    if backend not in GL_LIBRARIES and not os.environ.get("DISPLAY"):
+        raise NoOffscreenGL(f"{what}: no display and no offscreen backend chosen "
+                            f"(MUJOCO_GL={backend or 'unset'}); {hint}")

@@ -281,6 +281,18 @@ class EnvBatch:
             done = self._steps[index] >= self.domain.spec.episode_length
         return obs.astype(np.float32), rewards, done
 
+    def start_from(self, i: int, state: np.ndarray) -> np.ndarray:
+        """Put environment ``i`` (after a reset) in the stored physics ``state`` [p], derived
+        quantities recomputed (``mj_forward``): its observation [o] float32 there. Its next
+        ``step`` continues from that state."""
+        if not self.lean:
+            raise ValueError(f"start_from needs the lean stepping path; domain "
+                             f"{self.domain.spec.name} has none")
+        self.envs[i].physics.set_state(np.asarray(state, np.float64))
+        model, data = self.mujoco_pairs[i]
+        mujoco.mj_forward(model, data)
+        return _read(data, self._obs_gathers).astype(np.float32)
+
     def _controls(self, actions: np.ndarray) -> np.ndarray:
         """Actuator controls [k, a] float64 of actions [k, a] in [-1, 1], as every environment
         of the batch makes them (``DomainEnv.controls``, broadcast over k)."""

@@ -36,7 +36,8 @@ class TrainConfig:
     domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("rnd", "dataset name: rnd, aps, proto, diayn, random, ...")
     source: str = option("exorl", "exorl (official files) | local (`zsrl collect`) | minari, d4rl "
-                                  "(Kitchen HDF5 files)")
+                                  "(Kitchen HDF5 files) | exorl_replayed, local_replayed "
+                                  "(`zsrl replay`)")
     seed: int = option(0, "run seed: network init, batch sampling, evaluation episodes")
     steps: int = option(1_000_000, "gradient updates")
     eval_every: int = option(10_000, "updates between evaluations (and at the last step)")
@@ -175,7 +176,8 @@ REWARD_SET_SOURCES = ("train", "heldout")
 
 # the names the trainer knows, kept here (no simulator import) so that dry runs check them;
 # tests/test_hostile_inputs.py keeps them equal to zsrl_bench.envs.DOMAINS and the loaders
-SOURCE_NAMES = ("exorl", "local", "minari", "d4rl")
+# exorl_replayed, local_replayed: `zsrl replay`'s re-simulations of those (ExORL layout)
+SOURCE_NAMES = ("exorl", "local", "minari", "d4rl", "exorl_replayed", "local_replayed")
 _DEVICE = re.compile(r"cpu|cuda(:\d+)?")
 
 

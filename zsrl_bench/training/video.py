@@ -11,8 +11,6 @@ the evaluation itself is already written.
 
 from __future__ import annotations
 
-import ctypes.util
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -23,34 +21,16 @@ from PIL import Image
 from zsrl_bench.agents.protocol import Agent
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.core.offscreen_gl import GL_LIBRARIES
+from zsrl_bench.core.offscreen_gl import NoOffscreenGL, check_offscreen_gl, install_hint
 from zsrl_bench.envs import get_domain, make_env
 from zsrl_bench.training.evaluate import episode_seed
 
 FRAME_SIZE = 128  # pixels, square
 MAX_FRAMES = 150  # a few seconds at FPS
 FPS = 25
-CAMERA = {"quadruped": 2}  # ExORL's pixel camera per domain (its dmc.py); else camera 0
 
 
-class NoOffscreenGL(UserError):
-    """No offscreen OpenGL context could be made; the message says what to install."""
-
-
-INSTALL = ("install EGL (Debian: libegl1) or OSMesa (libosmesa6) and run with MUJOCO_GL=egl or "
-           "MUJOCO_GL=osmesa; the evaluation above is written")
-
-
-def check_offscreen_gl() -> None:
-    """Refuse in one line, before any GL context exists (a half-made one fails again at exit),
-    when the chosen backend's library is missing or nothing offscreen is chosen."""
-    backend = os.environ.get("MUJOCO_GL", "").lower()
-    if backend in GL_LIBRARIES and not ctypes.util.find_library(GL_LIBRARIES[backend]):
-        raise NoOffscreenGL(f"video=true: MUJOCO_GL={backend} but lib{GL_LIBRARIES[backend]} "
-                            f"is not installed; {INSTALL}")
-    if backend not in GL_LIBRARIES and not os.environ.get("DISPLAY"):
-        raise NoOffscreenGL(f"video=true: no display and no offscreen backend chosen "
-                            f"(MUJOCO_GL={backend or 'unset'}); {INSTALL}")
+INSTALL = install_hint("the evaluation above is written")
 
 
 def render(physics: object, camera: int) -> np.ndarray:
@@ -81,9 +61,9 @@ def record_videos(agent: Agent, domain: str, z_by_task: Mapping[str, torch.Tenso
     spec = get_domain(domain).spec
     if spec.goal_conditioned:
         raise UserError(f"video=true renders the DMC domains; {domain} is not one")
-    check_offscreen_gl()
+    check_offscreen_gl("video=true", INSTALL)
     stride = max(1, -(-spec.episode_length // MAX_FRAMES))  # ceil: at most MAX_FRAMES frames
-    camera = CAMERA.get(domain, 0)
+    camera = get_domain(domain).spec.pixel_camera  # ExORL's pixel camera (its dmc.py)
     out = {}
     for t, (task, z) in enumerate(z_by_task.items()):
         env = make_env(domain, (reward_of or {}).get(task, task), episode_seed(seed, step, t, 0))
