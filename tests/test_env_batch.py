@@ -18,7 +18,7 @@ ALL_TASKS = [(d, t) for d in STEPS for t in get_domain(d).spec.all_tasks]  # the
 
 
 def test_every_lean_domain_task_is_covered() -> None:
-    assert len(ALL_TASKS) == 27 and set(LEAN_DOMAINS) == set(STEPS)  # 24 of ExORL, 3 more
+    assert len(ALL_TASKS) == 35 and set(LEAN_DOMAINS) == set(STEPS)  # 24 of ExORL, 11 more
 
 
 @pytest.mark.parametrize("task", get_domain("point_mass_maze").spec.tasks)

@@ -44,12 +44,25 @@ class PhysicsRewarder:
         self.spec = self._domain.spec
         self._physics = self._domain.make_physics()
 
-    def __call__(self, states: np.ndarray, tasks: Sequence[str]) -> dict[str, np.ndarray]:
+    def __call__(self, states: np.ndarray, tasks: Sequence[str],
+                 actions: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """``actions`` [n, a]: each state's own action (the one that led to it, ExORL's row
+        layout), the control of the tasks whose reference relabels so
+        (``Domain.action_control_tasks``); needed when ``tasks`` has one."""
         inputs = [self._domain.reward_inputs(p) for p in restored(self._physics, states)]
         if not inputs:
             return {task: np.zeros(0, np.float32) for task in tasks}
         # Same formulas as task_rewards(physics), evaluated once over all states.
-        values = self._domain.rewards_from_inputs(np.stack(inputs))
+        stacked = np.stack(inputs)
+        values = self._domain.rewards_from_inputs(stacked)
+        by_action = [t for t in tasks if t in self._domain.action_control_tasks]
+        if by_action:
+            if actions is None or self._domain.with_control is None:
+                raise ValueError(f"{', '.join(by_action)} relabel with each row's action as the "
+                                 f"control: pass the rows' actions")
+            controlled = self._domain.rewards_from_inputs(
+                self._domain.with_control(stacked, np.asarray(actions, np.float64)))
+            values = {**values, **{t: controlled[t] for t in by_action}}
         return {task: np.asarray(values[task], np.float32) for task in tasks}
 
 
@@ -74,13 +87,14 @@ def _relabel_file(dataset_path: Path, path: Path, tasks: Sequence[str]
                   ) -> dict[str, tuple[float, int]]:
     """Write one episode's reward files; returns {task: (reward sum, rows)}."""
     assert _WORKER is not None
-    physics = read_episode(path, keys=("physics",))["physics"]
+    episode = read_episode(path, keys=("physics", "action"))
+    physics = episode["physics"]
     spec = _WORKER.spec
     if physics.ndim != 2 or physics.shape[1] != spec.physics_dim:
         width = physics.shape[1] if physics.ndim == 2 else physics.shape
         raise DatasetError(f"{path}: physics width {width} does not match domain "
                            f"{spec.name} ({spec.physics_dim}); is this the right domain's data?")
-    rewards = _WORKER(physics, tasks)
+    rewards = _WORKER(physics, tasks, episode["action"])
     for task, values in rewards.items():
         _save_rewards(reward_path(dataset_path, task, path), values)
     return {task: (float(values.sum()), len(values)) for task, values in rewards.items()}
@@ -128,10 +142,11 @@ def load_rewards(dataset_path: Path, files: Sequence[Path], task: str) -> np.nda
 
 
 def row_rewards(physics: np.ndarray, files: Sequence[Path], dataset_path: Path, domain: str,
-                sources: Sequence[str]) -> np.ndarray:
+                sources: Sequence[str], actions: np.ndarray | None = None) -> np.ndarray:
     """Every row's reward of each task in ``sources`` [R, T] (a single-task method's training
     rewards): the task's reward files when ``zsrl relabel`` wrote them, else computed from the
-    stored physics ``physics`` [R, p] as relabelling does (state restored, control zero)."""
+    stored physics ``physics`` [R, p] as relabelling does (state restored, control zero, or the
+    row's action [R, a] for a task whose reference relabels so)."""
     columns: dict[str, np.ndarray] = {}
     missing = []
     for source in dict.fromkeys(sources):
@@ -141,5 +156,6 @@ def row_rewards(physics: np.ndarray, files: Sequence[Path], dataset_path: Path, 
         else:
             columns[source] = stored
     if missing:
-        columns.update(PhysicsRewarder(domain)(np.asarray(physics), missing))
+        columns.update(PhysicsRewarder(domain)(np.asarray(physics), missing,
+                                               None if actions is None else np.asarray(actions)))
     return np.stack([columns[source] for source in sources], axis=1).astype(np.float32)

@@ -79,7 +79,8 @@ def reward_sets(dataset: OfflineDataset, dataset_path: Path, domain: str, tasks:
         else:
             labels[source] = torch.as_tensor(stored[rows], device=device)
     if missing:
-        computed = PhysicsRewarder(domain)(np.asarray(dataset.raw.physics[rows]), missing)
+        computed = PhysicsRewarder(domain)(np.asarray(dataset.raw.physics[rows]), missing,
+                                           np.asarray(dataset.raw.actions[rows]))
         for source in missing:
             labels[source] = torch.as_tensor(computed[source], device=device)
     return {task: (next_obs, labels[sources[task]]) for task in tasks}

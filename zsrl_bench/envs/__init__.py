@@ -24,6 +24,9 @@ class Domain:
     Goal-conditioned domains (``spec.goal_conditioned``) also give ``goal_observation(task,
     reference_obs [o]) -> [o]``, as does point_mass_maze for its ``z_from_goal`` option;
     ``default_tasks(dataset)`` picks a dataset's evaluation tasks (None: all of ``spec.tasks``).
+    ``action_control_tasks``: tasks whose reference relabels a stored row with the row's own
+    action as the control (td_jepa_public's point-mass tasks), through ``with_control(inputs
+    [n, k], actions [n, a]) -> inputs``; every other task is relabelled with control 0 (ExORL).
     """
 
     spec: DomainSpec
@@ -34,6 +37,8 @@ class Domain:
     rewards_from_inputs: Callable[[np.ndarray], dict[str, Any]]
     goal_observation: Callable[[str, np.ndarray], np.ndarray] | None = None
     default_tasks: Callable[[str], tuple[str, ...]] | None = None
+    action_control_tasks: tuple[str, ...] = ()
+    with_control: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
 
     def tasks_for(self, dataset: str) -> tuple[str, ...]:
         """The tasks a run on ``dataset`` evaluates when none are given."""
@@ -43,7 +48,9 @@ class Domain:
 def _domain(module: Any) -> Domain:
     return Domain(module.SPEC, module.make_env, module.make_physics, module.task_rewards,
                   module.reward_inputs, module.rewards_from_inputs,
-                  getattr(module, "goal_observation", None), getattr(module, "default_tasks", None))
+                  getattr(module, "goal_observation", None), getattr(module, "default_tasks", None),
+                  tuple(getattr(module, "ACTION_CONTROL_TASKS", ())),
+                  getattr(module, "with_control", None))
 
 
 DOMAINS: dict[str, Domain] = {

@@ -118,11 +118,11 @@ def _jaco(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gat
 
 def _point_mass_maze(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:
     """ExORL's maze: position (qpos), velocity (qvel); reward inputs as
-    ``point_mass_maze.reward_inputs``: the mass's geom position and the controls."""
+    ``point_mass_maze.reward_inputs``: the mass's geom position, the controls, the velocity."""
     mass = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pointmass")
     obs = [Gather("qpos", np.arange(model.nq)), Gather("qvel", np.arange(model.nv))]
     return obs, [Gather("geom_xpos", np.arange(mass * 3, mass * 3 + 3)),
-                 Gather("ctrl", np.arange(model.nu))]
+                 Gather("ctrl", np.arange(model.nu)), Gather("qvel", np.arange(model.nv))]
 
 
 def _cheetah(model: mujoco.MjModel, env: DomainEnv) -> tuple[list[Gather], list[Gather]]:

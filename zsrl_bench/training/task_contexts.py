@@ -136,4 +136,4 @@ def attach_task_rewards(dataset: OfflineDataset, raw: Any, dataset_path: Path, d
     """What a ``task`` context trains on: every transition's reward of each run task
     (``Batch.reward`` [N, T], the tasks' order)."""
     dataset.attach_rewards(row_rewards(raw.physics, raw.files, dataset_path, domain,
-                                       [reward_of[task] for task in tasks]))
+                                       [reward_of[task] for task in tasks], raw.actions))
