@@ -93,6 +93,7 @@ class Page:
     comparison: pd.DataFrame | None = None  # tables.paper_comparison (None: no section)
     reference: str | None = None  # the method the per-task ratios are to (None: no ratios)
     reference_step: str = "task_run_best"  # scores.REFERENCE_STEPS: its per-task score's rule
+    tasks: Mapping[str, Sequence[str]] = field(default_factory=dict)  # {domain: its tasks}
     # {regime: {protocol: aggregate_iqm of the ratios to the reference}}
     reference_aggregates: Mapping[str, Mapping[str, pd.DataFrame]] = field(default_factory=dict)
 
@@ -179,7 +180,7 @@ def _protocol(page: Page) -> str:
     """The protocol statements report.md states too (analysis/protocol_text.py)."""
     items = [Html(f"{_badge(i.label)}: {_esc(i.text)}") if i.label else i.text
              for i in protocol_items(page.max_returns, page.episodes, page.reps,
-                                     page.curve_reps, page.seed)]
+                                     page.curve_reps, page.seed, page.tasks)]
     return ('<h2 id="protocol">Protocol</h2>\n<ul>'
             + "".join(f"<li>{_esc(i)}</li>" for i in items) + "</ul>")
 

@@ -7,6 +7,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from analysis import tables
+from zsrl_bench.core.domains import DOMAIN_TABLE
 
 
 @dataclass(frozen=True)
@@ -25,9 +26,28 @@ def span(values: Iterable[int]) -> str:
     return f"{counts[0]:,}" if len(counts) == 1 else f"{counts[0]:,}–{counts[-1]:,}"
 
 
+def task_set_text(domain: str, tasks: Sequence[str]) -> str:
+    """Which set ``tasks`` of ``domain`` are: ExORL's, the field's (``tasks=[field]``), or
+    a selection naming which of them are the field's (docs/domains.md)."""
+    spec = DOMAIN_TABLE.get(domain)
+    shown = f"{tables.display(domain, 'domain')} {', '.join(tasks)}"
+    if spec is None:
+        return shown
+    field = dict(spec.task_sets).get("field")
+    if set(tasks) == set(spec.tasks):
+        return f"{shown} (ExORL's set)"
+    if field is not None and set(tasks) == set(field):
+        return f"{shown} (the field's set, tasks=[field])"
+    extra = [t for t in tasks if t in spec.more_tasks]
+    which = "the field's " + ", ".join(extra) if extra else "ExORL's tasks"
+    return f"{shown} ({which})"
+
+
 def protocol_items(max_returns: Mapping[str, float], episodes: Sequence[int], reps: int,
-                   curve_reps: int, seed: int) -> list[ProtocolItem]:
-    """The evaluation and aggregation protocol of a report, statement by statement."""
+                   curve_reps: int, seed: int,
+                   tasks: Mapping[str, Sequence[str]] | None = None) -> list[ProtocolItem]:
+    """The evaluation and aggregation protocol of a report, statement by statement;
+    ``tasks``: {domain: the tasks in the numbers}, stated with the set they form."""
     tops = ", ".join(f"{tables.display(d, 'domain')} {v:g}" for d, v in max_returns.items())
     shown = span(episodes)
     return [
@@ -38,6 +58,8 @@ def protocol_items(max_returns: Mapping[str, float], episodes: Sequence[int], re
         ProtocolItem("last", "the last evaluation step every seed of the cell reached."),
         ProtocolItem(None, "Every table names its protocol; figures show both (best left, last "
                            "right)."),
+        *([ProtocolItem(None, "Tasks in the numbers: " + "; ".join(
+            task_set_text(d, t) for d, t in tasks.items()) + ".")] if tasks else []),
         ProtocolItem(None, f"Evaluation episodes per task and evaluation: {shown}."),
         ProtocolItem(None, "Per-task score: IQM (interquartile mean) of the evaluation "
                            "episodes' returns, the mean of the middle 50 % "

@@ -172,7 +172,7 @@ def _page(data: ReportData, drawn: dict[str, Any], files: list[Path]) -> html_pa
         regimes=data.regimes, methods=data.methods, episodes=data.episodes,
         max_returns=data.max_returns, reps=data.reps, curve_reps=data.curve_reps,
         seed=data.seed, comparison=data.comparison, reference=data.reference,
-        reference_step=data.reference_step,
+        reference_step=data.reference_step, tasks=data.tasks_by_domain,
         reference_aggregates={r: v["aggregates"] for r, v in data.by_reference.items()})
 
 
@@ -294,7 +294,8 @@ def report_markdown(data: ReportData, drawn: dict[str, Any]) -> str:
              f"Generated {now()} from `{data.root / 'runs'}` by `analysis.build_report`. "
              f"Methods: {', '.join(tables.display_method(m) for m in methods)}.", "",
              protocol_markdown(protocol_items(data.max_returns, data.episodes, data.reps,
-                                              data.curve_reps, data.seed)), ""]
+                                              data.curve_reps, data.seed,
+                                              data.tasks_by_domain)), ""]
     lines += _runs_section(data.runs, data.used, data.missing, data.include_failed,
                            len(data.store.set_aside))
     for regime in data.regimes:

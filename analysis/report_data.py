@@ -79,6 +79,13 @@ class ReportData:
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
+    def tasks_by_domain(self) -> dict[str, list[str]]:
+        """{domain: its tasks in the numbers}, in table order."""
+        frame = self.task_scores[["domain", "task"]].astype(str).drop_duplicates()
+        return {d: tables.ordered(frame.loc[frame["domain"] == d, "task"], "task")
+                for d in tables.ordered(frame["domain"], "domain")}
+
+    @property
     def episodes(self) -> list[int]:
         """The evaluation episodes per (run, step, task) found."""
         return sorted(set(self.task_scores["episodes"]))

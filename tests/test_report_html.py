@@ -223,7 +223,8 @@ def test_report_md_and_html_state_one_protocol(built: tuple[dict[str, Any], Page
     result, page, _ = built
     data = result["data"]
     items = protocol_items(data.max_returns, data.episodes, data.reps, data.curve_reps,
-                           data.seed)
+                           data.seed, data.tasks_by_domain)
+    assert any(i.text.startswith("Tasks in the numbers: ") for i in items)
     markdown = result["report"].read_text()
     protocol = page.section("protocol")
     for item in items:
