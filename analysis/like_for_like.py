@@ -80,6 +80,9 @@ def gaps(method: str, domain: str, task: str, setting: Mapping[str, Any]) -> lis
         out.append("stale reward set: the paper's z came from samples re-simulated without "
                    "mj_forward" if reference_code
                    else "stale reward set: replicate_stale_reward_set is on")
+    if "held out" in str(setting.get("reward_set", "")):
+        out.append("held-out reward set: the paper's z came from training samples, and it "
+                   "trained on every transition")
     if base == "hilp":
         batch = setting["batch_size"]
         if not pd.isna(batch) and int(batch) != HILP_BATCH:

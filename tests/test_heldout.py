@@ -80,3 +80,23 @@ def test_a_reward_set_larger_than_the_heldout_part_is_one_line(data_root: Path, 
                      f"run_dir={tmp_path / 'run'}"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "reward_set_size=5000 exceeds the held-out 999 transitions" in err[0]
+
+
+def test_a_heldout_split_is_refused_where_z_comes_from_no_reward_samples(
+        data_root: Path, tmp_path: Path, capsys) -> None:
+    """TD3 learns from task names: a split would only take transitions from training."""
+    assert cli.main(["train", "-m", "algorithm=td3", "domain=walker", "dataset=random",
+                     "source=local", "reward_set_source=heldout", "dry_run=true",
+                     f"data_root={data_root}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "td3 on walker gets z from task contexts" in err[0]
+
+
+def test_the_comparison_marks_a_heldout_cell_not_like_for_like() -> None:
+    from analysis.like_for_like import gaps
+
+    setting = {"replicate_jaco_top_right": False, "replicate_unscaled_actions": False,
+               "replicate_stale_reward_set": True, "batch_size": 512, "max_episodes": None,
+               "reward_set": "run seed, held out (100000)"}
+    assert any("held-out reward set" in g for g in gaps("fb", "walker", "walk", setting))
+    assert not gaps("fb", "walker", "walk", {**setting, "reward_set": "run seed"})

@@ -51,8 +51,10 @@ def test_a_single_task_run_evaluates_any_subset_of_its_tasks(td3_run: Path, caps
 
 
 @pytest.mark.parametrize(("args", "words"), [
-    (["tasks=[balance]"], ["tasks=['balance']", "stand, walk, run, flip"]),
-    (["tasks=[walk,jump]"], ["tasks=['jump']"]),
+    (["tasks=[balance]"], ["unknown task 'balance' for domain walker", "stand, walk, run, flip"]),
+    (["tasks=[walk,jump]"], ["unknown task 'jump'"]),
+    (["tasks=[walk,spin]"], ["tasks=['spin']", "trained a learner for stand, walk, run, flip"]),
+    (["tasks=[field]"], ["tasks=['spin']"]),  # the field's set: spin was not trained
 ])
 def test_a_single_task_run_refuses_tasks_it_never_trained(td3_run: Path, capsys, args,
                                                           words) -> None:

@@ -104,3 +104,20 @@ def test_pixels_are_rendered_for_every_row(data_root: Path) -> None:
     pixels = np.load(files[0])["pixels"]
     assert pixels.shape == (len(original["action"]), 64, 64, 3) and pixels.dtype == np.uint8
     assert pixels.std() > 0 and not np.array_equal(pixels[0], pixels[-1])  # frames, moving
+
+
+def test_a_resumed_replay_under_another_mujoco_or_domain_is_one_line(
+        data_root: Path, capsys: pytest.CaptureFixture) -> None:
+    import json
+
+    assert replay(data_root) == 0
+    meta = data_root / "local_replayed" / "walker" / "random" / "meta.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "mujoco": "2.1.0"}))
+    assert replay(data_root) == 2
+    assert "replayed under MuJoCo 2.1.0" in capsys.readouterr().err
+    shutil.copytree(data_root / "local" / "walker", data_root / "local" / "cheetah")
+    assert cli.main(["replay", "source=local", "domain=cheetah", "dataset=random",
+                     f"data_root={data_root}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # after the progress line
+    assert "observation of shape (1001, 24), domain cheetah has 17" in err
+    assert "right domain's data" in err

@@ -76,8 +76,9 @@ def run_collect(cfg: CollectConfig) -> None:
 class RelabelConfig:
     domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")
-    source: str = option("local", "local | exorl")
-    tasks: list[str] = option(help="tasks to label; default: all of the domain's", factory=list)
+    source: str = option("local", "local | exorl | exorl_replayed | local_replayed")
+    tasks: list[str] = option(help="tasks to label (a named set, [field], too); default: all of "
+                                   "the domain's, the field's included", factory=list)
     workers: int = option(1, "worker processes")
     data_root: str | None = data_root_option()
 
@@ -87,7 +88,7 @@ def run_relabel(cfg: RelabelConfig) -> None:
     from zsrl_bench.data.relabel import relabel
     from zsrl_bench.envs import check_tasks, get_domain
 
-    tasks = check_tasks(cfg.domain, cfg.tasks or get_domain(cfg.domain).spec.tasks)
+    tasks = check_tasks(cfg.domain, cfg.tasks or get_domain(cfg.domain).spec.all_tasks)
     path = dataset_dir(data_root(cfg.data_root), cfg.source, cfg.domain, cfg.dataset)
     began = time.perf_counter()
     means = relabel(path, cfg.domain, tasks, cfg.workers)
@@ -139,7 +140,7 @@ def run_replay(cfg: ReplayConfig) -> None:
 class DatasetSummaryConfig:
     domain: str = option("walker", DOMAIN_HELP)
     dataset: str = option("random", "dataset name (folder under <source>/<domain>/)")
-    source: str = option("local", "local | exorl")
+    source: str = option("local", "local | exorl | exorl_replayed | local_replayed")
     compare: list[str] = option(help="more datasets of the domain to overlay", factory=list)
     grid: int = option(20, "cells per axis of the coverage grid over the 2-D PCA projection")
     max_episodes: int | None = option(None, "first N sorted episodes of each dataset")

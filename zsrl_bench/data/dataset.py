@@ -220,10 +220,12 @@ def transition_index(raw: RawDataset) -> dict[str, np.ndarray]:
     return {name: np.load(path, mmap_mode="c") for name, path in paths.items()}
 
 
-def subsample_indices(num_transitions: int, size: int, seed: int = SUBSAMPLE_SEED) -> np.ndarray:
-    """[size] sorted transition indices drawn uniformly without replacement (fixed seed)."""
+def subsample_indices(num_transitions: int, size: int, seed: int = SUBSAMPLE_SEED,
+                      of: str = "the dataset's") -> np.ndarray:
+    """[size] sorted transition indices drawn uniformly without replacement (fixed seed);
+    ``of`` names the transitions in the refusal."""
     if size > num_transitions:
-        raise DatasetError(f"subsample={size} exceeds the dataset's {num_transitions} transitions; "
+        raise DatasetError(f"subsample={size} exceeds {of} {num_transitions} transitions; "
                            f"use a smaller subsample or a larger dataset")
     return np.sort(np.random.default_rng(seed).choice(num_transitions, size, replace=False))
 
@@ -277,7 +279,8 @@ class OfflineDataset:
             self.heldout_episodes = len(np.unique(np.asarray(episode_end)[held]))
             rows, episode_end = np.asarray(rows[~held]), np.asarray(episode_end[~held])
         if subsample:
-            picks = subsample_indices(len(rows), subsample)
+            picks = subsample_indices(len(rows), subsample, of="the dataset's" if not heldout
+                                      else "the training (not held-out)")
             rows, episode_end = rows[picks], episode_end[picks]
         self.rows_np = rows
         self.observations = torch.as_tensor(np.ascontiguousarray(raw.observations),

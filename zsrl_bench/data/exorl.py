@@ -41,6 +41,11 @@ def episode_files(dataset_path: Path) -> list[Path]:
     if not files:
         parts = dataset_path.parts
         domain, dataset = (parts[-2], parts[-1]) if len(parts) >= 2 else ("DOMAIN", "DATASET")
+        source = parts[-3] if len(parts) >= 3 else ""
+        if source.endswith("_replayed"):
+            raise DatasetError(
+                f"no dataset at {buffer} (no *.npz episodes); write it with `zsrl replay "
+                f"source={source.removesuffix('_replayed')} domain={domain} dataset={dataset}`")
         raise DatasetError(
             f"no dataset at {buffer} (no *.npz episodes); create one with `zsrl collect "
             f"domain={domain} policy={dataset} data_root=...`, or place the official ExORL files "

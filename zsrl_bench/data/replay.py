@@ -35,7 +35,14 @@ from zsrl_bench.core.domains import DMC_DOMAINS
 from zsrl_bench.core.errors import UserError
 from zsrl_bench.core.offscreen_gl import check_offscreen_gl, install_hint
 from zsrl_bench.core.paths import dataset_dir
-from zsrl_bench.data.exorl import KEYS, buffer_dir, episode_files, read_episode, write_episode
+from zsrl_bench.data.exorl import (
+    KEYS,
+    DatasetError,
+    buffer_dir,
+    episode_files,
+    read_episode,
+    write_episode,
+)
 
 PIXELS = 64  # frame size, as td_jepa_public's replay
 DRIFT_ATOL = 1e-4  # an observation entry further off than this marks the row where drift starts
@@ -121,6 +128,13 @@ def drift_of(name: str, stored: dict[str, np.ndarray], replayed: dict[str, np.nd
 def _replay_file(path: Path, out_buffer: Path) -> Drift:
     assert _WORKER is not None, "the worker was not initialised"
     stored = read_episode(path)
+    spec = _WORKER.spec
+    for key, width in (("observation", spec.obs_dim), ("physics", spec.physics_dim),
+                       ("action", spec.action_dim)):
+        shape = stored[key].shape
+        if len(shape) != 2 or shape[1] != width:
+            raise DatasetError(f"{path}: {key} of shape {shape}, domain {spec.name} has "
+                               f"{width}; is this the right domain's data?")
     replayed = _WORKER.replay(stored)
     write_episode(out_buffer / path.name, replayed)
     return drift_of(path.name, stored, replayed)
@@ -148,14 +162,19 @@ def replay_dataset(root: Path, source: str, domain: str, dataset: str, pixels: b
     out_buffer = buffer_dir(out)
     out_buffer.mkdir(parents=True, exist_ok=True)
     meta_path = out / "meta.json"
-    if meta_path.is_file():
+    import mujoco
+
+    if meta_path.is_file():  # a resumed replay must add episodes of the same kind
         earlier = json.loads(meta_path.read_text())
         if bool(earlier.get("pixels")) != pixels:
             raise UserError(f"{out} was replayed with pixels={str(earlier.get('pixels')).lower()}; "
                             f"rerun with that, or delete the folder to replay anew")
+        if earlier.get("mujoco") != mujoco.__version__:
+            raise UserError(f"{out} was replayed under MuJoCo {earlier.get('mujoco')}, this is "
+                            f"{mujoco.__version__}; delete the folder to replay every episode "
+                            f"under one simulator")
     if pixels:
         check_offscreen_gl("pixels=true", install_hint("nothing was replayed"))
-    import mujoco
 
     write_json(meta_path, {"replayed_from": str(src), "domain": domain, "dataset": dataset,
                            "pixels": pixels, "pixel_size": PIXELS if pixels else None,

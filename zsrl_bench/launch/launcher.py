@@ -167,6 +167,7 @@ def check_cell_options(cells: list[Cell], missing: Sequence[str] = ()) -> None:
     only."""
     from zsrl_bench.agents import registry  # the plug-ins import torch
     from zsrl_bench.envs import check_tasks  # the simulators: known tasks per domain
+    from zsrl_bench.training.task_contexts import check_heldout, context_kind
 
     methods, tasks = set(), set()
     for cell in cells:
@@ -187,6 +188,8 @@ def check_cell_options(cells: list[Cell], missing: Sequence[str] = ()) -> None:
                                        c.agent)
                 methods.add(method_key)
             registry.check_compilable(c.algorithm, c.compile_update)
+            if c.reward_set_source != "train":
+                check_heldout(c, context_kind(c))
         except UserError as err:
             raise UserError(f"{cell.label()}: {err}") from None
 

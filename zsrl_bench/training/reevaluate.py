@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 
 from zsrl_bench.core.config import build, check_counts
 from zsrl_bench.core.errors import UserError
-from zsrl_bench.envs import get_domain
+from zsrl_bench.envs import check_tasks
 from zsrl_bench.envs.custom_reward import load_reward
 from zsrl_bench.records.runs import EVAL_COLUMNS, RunRecord, with_legacy_values
 from zsrl_bench.training.config import EvalConfig, TrainConfig, check_device, check_threads
@@ -39,11 +39,12 @@ def restored_run(train_cfg: TrainConfig) -> tuple[Trainer, int]:
     return trainer, trainer.restore()
 
 
-def _check_trained_tasks(cfg: EvalConfig, algorithm: str, trained: list[str]) -> None:
+def _check_trained_tasks(cfg: EvalConfig, algorithm: str, trained: list[str],
+                         asked: list[str]) -> None:
     """A learner of task contexts acts only for the tasks it trained; a user's reward needs z."""
     if cfg.reward:
         raise UserError(f"reward={cfg.reward}: {single_task_reward_refusal(algorithm, trained)}")
-    unknown = [task for task in cfg.tasks or [] if task not in trained]
+    unknown = [task for task in asked if task not in trained]
     if unknown:
         raise UserError(f"tasks={unknown}: {algorithm} at {cfg.run_dir} trained a learner for "
                         f"{', '.join(trained)} only; pass a subset of those (tasks=[...])")
@@ -61,14 +62,14 @@ def run_eval(cfg: EvalConfig) -> None:
             setattr(train_cfg, key, getattr(cfg, key))
     trained = run_tasks(train_cfg)
     by_task_name = context_kind(train_cfg) == "task"
+    asked = check_tasks(train_cfg.domain, cfg.tasks) if cfg.tasks else []  # [field]: its tasks
     if by_task_name:  # its checkpoint holds one learner per trained task: build with all of them
-        _check_trained_tasks(cfg, train_cfg.algorithm, trained)
-    elif cfg.tasks:
-        train_cfg.tasks = cfg.tasks
+        _check_trained_tasks(cfg, train_cfg.algorithm, trained, asked)
+    elif asked:
+        train_cfg.tasks = asked
     reward = load_reward(cfg.reward) if cfg.reward else None
-    if reward is not None:
-        train_cfg.tasks = [train_cfg.tasks[0] if train_cfg.tasks else
-                           get_domain(train_cfg.domain).spec.tasks[0]]
+    if reward is not None:  # the environment of the run's (or the asked) first task
+        train_cfg.tasks = [run_tasks(train_cfg)[0]]
     trainer, step = restored_run(train_cfg)
     # outputs keyed by what distinguishes them: the reward's file, a task set of its own
     folder = record.path / "reeval"
@@ -76,8 +77,8 @@ def run_eval(cfg: EvalConfig) -> None:
     label = None
     if reward is None:
         contexts = trainer.contexts.at(step)
-        if by_task_name and cfg.tasks:
-            contexts = {task: contexts[task] for task in cfg.tasks}
+        if by_task_name and asked:
+            contexts = {task: contexts[task] for task in asked}
         if list(contexts) != trained:
             key = "tasks-" + "+".join(contexts)
             folder, video_dir = folder / key, video_dir / key

@@ -47,6 +47,14 @@ def context_kind(cfg: TrainConfig) -> str:
     raise UserError(f"{cfg.algorithm} gets z from {', '.join(contexts)} contexts; {given}")
 
 
+def check_heldout(cfg: TrainConfig, kind: str) -> None:
+    """``reward_set_source=heldout`` applies where z comes from reward samples (a held-out split
+    elsewhere would only take transitions from training)."""
+    if cfg.reward_set_source == "heldout" and kind != "rewards":
+        raise UserError(f"reward_set_source=heldout: {cfg.algorithm} on {cfg.domain} gets z from "
+                        f"{kind} contexts, not from reward samples; drop the option")
+
+
 def single_task_reward_refusal(algorithm: str, tasks: list[str]) -> UserError:
     """The one line that refuses a user's reward for a learner of task contexts."""
     return UserError(f"{algorithm} is a single-task reference: it acts for the tasks it "

@@ -52,7 +52,12 @@ from zsrl_bench.training.evaluate import TaskResult, evaluate, make_eval_envs
 from zsrl_bench.training.identity import config_difference, config_yaml, run_config
 from zsrl_bench.training.replication import reward_tasks
 from zsrl_bench.training.summary import print_table, summarize
-from zsrl_bench.training.task_contexts import TaskContexts, attach_task_rewards, context_kind
+from zsrl_bench.training.task_contexts import (
+    TaskContexts,
+    attach_task_rewards,
+    check_heldout,
+    context_kind,
+)
 from zsrl_bench.training.tracking import Tracker, make_tracker
 
 
@@ -133,6 +138,7 @@ class Trainer:
         # scores each task
         self.reward_of = reward_tasks(cfg.domain, self.tasks, cfg.replicate_jaco_top_right)
         self.context_kind = context_kind(cfg)  # what each task gives the method to get z from
+        check_heldout(cfg, self.context_kind)
 
     def _check_same_config(self) -> None:
         diff = config_difference(self.record.config_path, self.yaml)
