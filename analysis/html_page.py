@@ -15,7 +15,7 @@ import csv
 import html
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ import pandas as pd
 
 from analysis import tables
 from analysis.protocol_text import protocol_items, span
+from analysis.report_data import ReportData
 from analysis.scores import PROTOCOL_TITLES, PROTOCOLS, REFERENCE_STEPS
 from analysis.store import POOL_IGNORED, flatten_config
 from zsrl_bench.core.atomic import write_text
@@ -72,51 +73,37 @@ def _esc(value: Any) -> str:
 
 @dataclass
 class Page:
-    """What ``build_report`` computed that the page shows."""
+    """What the page shows: the computed report, the figures drawn and the CSVs written."""
 
-    grid: str
-    out: Path  # the report folder
-    runs: pd.DataFrame  # runs-table rows of the runs in the numbers
-    n_found: int  # runs found (failed and empty ones included)
-    configs: Mapping[str, Mapping[str, Any]]  # {run: parsed config.yaml}
-    cells: pd.DataFrame  # scores.cell_results
-    aggregates: Mapping[str, Mapping[str, pd.DataFrame]]  # {regime: {protocol: aggregate_iqm}}
+    data: ReportData
     figures: Sequence[str]  # names drawn under figures/ (<name>.png)
     csvs: Sequence[Path]  # the CSV tables written under tables/
-    regimes: Sequence[str]
-    methods: Sequence[str]
-    episodes: Sequence[int]  # evaluation episodes per (run, step, task) found
-    max_returns: Mapping[str, float]  # {domain: the normaliser of the aggregates}
-    reps: int
-    curve_reps: int
-    seed: int
-    comparison: pd.DataFrame | None = None  # tables.paper_comparison (None: no section)
-    reference: str | None = None  # the method the per-task ratios are to (None: no ratios)
-    reference_step: str = "task_run_best"  # scores.REFERENCE_STEPS: its per-task score's rule
-    tasks: Mapping[str, Sequence[str]] = field(default_factory=dict)  # {domain: its tasks}
-    # {regime: {protocol: aggregate_iqm of the ratios to the reference}}
-    reference_aggregates: Mapping[str, Mapping[str, pd.DataFrame]] = field(default_factory=dict)
+
+    @property
+    def reference_aggregates(self) -> dict[str, Mapping[str, pd.DataFrame]]:
+        """{regime: {protocol: aggregate_iqm of the ratios to the reference}}."""
+        return {r: v["aggregates"] for r, v in self.data.by_reference.items()}
 
 
 def write_html(page: Page) -> Path:
     """Write ``<out>/report.html`` atomically; its path."""
-    path = page.out / "report.html"
+    path = page.data.out / "report.html"
     write_text(path, render(page))
     return path
 
 
 def render(page: Page) -> str:
     """The whole page."""
-    metas = [RunRecord(path).read_meta() for path in page.runs["path"]]
+    metas = [RunRecord(path).read_meta() for path in page.data.used["path"]]
     built = now()
-    title = f"zsrl-bench report: grid {page.grid}"
+    title = f"zsrl-bench report: grid {page.data.grid}"
     sections = [("protocol", "Protocol"),
-                *((f"regime-{r}", f"Regime {r}") for r in page.regimes),
+                *((f"regime-{r}", f"Regime {r}") for r in page.data.regimes),
                 ("paper", "This run vs the paper"), ("csv", "All numbers (CSV)"),
                 ("provenance", "Provenance")]
     toc = " · ".join(f'<a href="#{_esc(i)}">{_esc(t)}</a>' for i, t in sections)
     body = [f"<h1>{_esc(title)}</h1>", _summary(page, metas, built), f"<nav>{toc}</nav>",
-            _protocol(page), *(_regime(page, r) for r in page.regimes), _paper_section(page),
+            _protocol(page), *(_regime(page, r) for r in page.data.regimes), _paper_section(page),
             _csv_section(page),
             _provenance(page, metas, built)]
     return ('<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
@@ -154,7 +141,7 @@ def _data_text(page: Page, metas: Sequence[Mapping[str, Any]]) -> str:
     """The sources, datasets, domains and sizes of the runs, e.g. ``ExORL rnd (walker; 10,000
     transitions per run)``, and the regimes."""
     found: dict[tuple[str, str], tuple[set[str], set[int]]] = {}
-    for row, meta in zip(page.runs.itertuples(), metas, strict=True):
+    for row, meta in zip(page.data.used.itertuples(), metas, strict=True):
         domains, sizes = found.setdefault((str(row.source), str(row.dataset)), (set(), set()))
         domains.add(str(row.domain))
         size = (meta.get("dataset_size") or {}).get("transitions")
@@ -165,32 +152,33 @@ def _data_text(page: Page, metas: Sequence[Mapping[str, Any]]) -> str:
         size = f"; {span(sizes)} transitions per run" if sizes else ""
         texts.append(f"{SOURCES.get(source, source)} {dataset} "
                      f"({', '.join(tables.ordered(domains, 'domain'))}{size})")
-    regimes = ", ".join(f"{r} ({regime_data(r)})" for r in page.regimes)
+    regimes = ", ".join(f"{r} ({regime_data(r)})" for r in page.data.regimes)
     return f"{'; '.join(texts)}. Regime: {regimes}"
 
 
 def _summary(page: Page, metas: Sequence[Mapping[str, Any]], built: str) -> str:
-    methods = ", ".join(tables.display_method(m) for m in page.methods)
+    methods = ", ".join(tables.display_method(m) for m in page.data.methods)
     return (f"<p>Methods: {_esc(methods)}. Data: {_esc(_data_text(page, metas))}. "
-            f"{len(page.runs)} runs in the numbers, of {page.n_found} found (report.md lists "
-            f"failed, empty and missing runs). Built {_esc(built)}.</p>")
+            f"{len(page.data.used)} runs in the numbers, of {len(page.data.runs)} found "
+            f"(report.md lists failed, empty and missing runs). Built {_esc(built)}.</p>")
 
 
 def _protocol(page: Page) -> str:
     """The protocol statements report.md states too (analysis/protocol_text.py)."""
+    data = page.data
     items = [Html(f"{_badge(i.label)}: {_esc(i.text)}") if i.label else i.text
-             for i in protocol_items(page.max_returns, page.episodes, page.reps,
-                                     page.curve_reps, page.seed, page.tasks)]
+             for i in protocol_items(data.max_returns, data.episodes, data.reps, data.curve_reps,
+                                     data.seed, data.tasks_by_domain)]
     return ('<h2 id="protocol">Protocol</h2>\n<ul>'
             + "".join(f"<li>{_esc(i)}</li>" for i in items) + "</ul>")
 
 
 def _paper_table(page: Page, regime: str, protocol: str, per_task: bool) -> str:
     """One table of ``tables.write_tables`` in the paper's layout ('' when empty)."""
-    frame = tables.table_frame(page.cells, regime, protocol, per_task)
+    frame = tables.table_frame(page.data.cells, regime, protocol, per_task)
     if frame.empty:
         return ""
-    head, rows = tables.layout(frame, per_task, page.methods)
+    head, rows = tables.layout(frame, per_task, page.data.methods)
     body = []
     for shown, cells in rows:
         texts: list[Any] = []
@@ -213,7 +201,7 @@ def _paper_table(page: Page, regime: str, protocol: str, per_task: bool) -> str:
 def _aggregate_table(page: Page, regime: str, reference: bool = False) -> str:
     """IQM [95 % CI] per method and protocol, as in report.md (``reference``: of the ratios
     to the reference method)."""
-    source = page.reference_aggregates if reference else page.aggregates
+    source = page.reference_aggregates if reference else page.data.aggregates
     frames = {p: source[regime][p].set_index("method") for p in PROTOCOLS}
     if all(f.empty for f in frames.values()):
         return ("<p>No (domain, dataset, task) is shared by every method of this regime, so "
@@ -225,17 +213,19 @@ def _aggregate_table(page: Page, regime: str, reference: bool = False) -> str:
                  for f in frames.values()]
         r = next(f.loc[method] for f in frames.values() if method in f.index)
         rows.append([tables.display_method(method), *texts, int(r["runs"]), int(r["tasks"])])
-    what = (f"per-task scores / {_esc(tables.display_method(str(page.reference)))}'s"
+    what = (f"per-task scores / {_esc(tables.display_method(str(page.data.reference)))}'s"
             if reference else "normalised scores")
     caption = Html(f"<b>Aggregate IQM, regime {_esc(regime)}</b> ({what}, 95 % CIs, "
-                   f"{page.reps} bootstrap reps). Columns: {_badge('best')}; {_badge('last')}.")
+                   f"{page.data.reps} bootstrap reps). Columns: {_badge('best')}; "
+                   f"{_badge('last')}.")
     head = ["Method", "IQM, best [95 % CI]", "IQM, last [95 % CI]", "runs", "tasks"]
-    name = f"aggregate_iqm_{regime}" + (f"_vs_{page.reference}" if reference else "")
+    name = f"aggregate_iqm_{regime}" + (f"_vs_{page.data.reference}" if reference else "")
     return _table(name, caption, head, rows, "best last")
 
 
 def _figure(page: Page, name: str, kind: str) -> str:
-    data = base64.b64encode((page.out / "figures" / f"{name}.png").read_bytes()).decode("ascii")
+    png = page.data.out / "figures" / f"{name}.png"
+    data = base64.b64encode(png.read_bytes()).decode("ascii")
     return (f'<figure id="fig-{_esc(name)}"><img alt="{_esc(name)}" '
             f'src="data:image/png;base64,{data}">'
             f"<figcaption><code>figures/{_esc(name)}.png</code>: "
@@ -257,17 +247,17 @@ def _regime(page: Page, regime: str) -> str:
     parts += [_paper_table(page, regime, p, False) for p in PROTOCOLS]
     parts += ["<h3>Aggregates (rliable)</h3>", _aggregate_table(page, regime)]
     parts += _figures(page, regime, ("aggregate_iqm", "profiles", "poi"),
-                      skip=f"_vs_{page.reference}" if page.reference else None)
+                      skip=f"_vs_{page.data.reference}" if page.data.reference else None)
     if regime in page.reference_aggregates:
-        shown = _esc(tables.display_method(str(page.reference)))
-        rule = REFERENCE_STEPS[page.reference_step]
+        shown = _esc(tables.display_method(str(page.data.reference)))
+        rule = REFERENCE_STEPS[page.data.reference_step]
         parts += [f"<h3>Normalised by {shown} (per task)</h3>",
                   f"<p>{shown}'s score per task (<code>reference_step="
-                  f"{_esc(page.reference_step)}</code>): {_esc(rule)}.</p>",
+                  f"{_esc(page.data.reference_step)}</code>): {_esc(rule)}.</p>",
                   _aggregate_table(page, regime, reference=True)]
-        parts += [_figure(page, f"{kind}_{regime}_vs_{page.reference}", "reference")
+        parts += [_figure(page, f"{kind}_{regime}_vs_{page.data.reference}", "reference")
                   for kind in ("aggregate_iqm", "profiles")
-                  if f"{kind}_{regime}_vs_{page.reference}" in page.figures]
+                  if f"{kind}_{regime}_vs_{page.data.reference}" in page.figures]
     parts += ["<h3>Learning curves</h3>", *_figures(page, regime, ("curves",))]
     values = _figures(page, regime, ("values",))
     parts += ["<h3>M and Q distributions (paper Figure 1)</h3>",
@@ -288,7 +278,7 @@ def rollout_videos(run_path: Path) -> tuple[int, list[Path]]:
 def _rollouts(page: Page, regime: str) -> list[str]:
     """One rendered episode per task for each cell that has them (its first seed with videos,
     at that run's latest rendered step)."""
-    runs = page.runs[page.runs["regime"].astype(str) == regime].sort_values("seed")
+    runs = page.data.used[page.data.used["regime"].astype(str) == regime].sort_values("seed")
     shown, figures = set(), []
     for row in runs.itertuples():
         cell = (str(row.method), str(row.domain), str(row.dataset))
@@ -314,7 +304,7 @@ def _rollouts(page: Page, regime: str) -> list[str]:
 def _paper_section(page: Page) -> str:
     """The comparison with the paper's numbers: like-for-like or why not, both best rules."""
     head = '<h2 id="paper">This run vs the paper</h2>'
-    frame = page.comparison
+    frame = page.data.comparison
     if frame is None or frame.empty:
         return head + ("<p>No cell in common with the paper's reported numbers (ExORL rnd, aps, "
                        "proto, diayn on walker, quadruped, jaco).</p>")
@@ -379,7 +369,7 @@ def _package_rows(metas: Sequence[Mapping[str, Any]]) -> list[list[str]]:
 
 def _dataset_rows(page: Page, metas: Sequence[Mapping[str, Any]]) -> list[list[Any]]:
     counts: Counter[tuple[str, ...]] = Counter()
-    for row, meta in zip(page.runs.itertuples(), metas, strict=True):
+    for row, meta in zip(page.data.used.itertuples(), metas, strict=True):
         size = meta.get("dataset_size") or {}
         counts[(str(row.source), str(row.dataset), str(row.domain), str(row.regime),
                 str(meta.get("dataset_id", "not recorded")), str(meta.get("dataset_path", "")),
@@ -389,7 +379,7 @@ def _dataset_rows(page: Page, metas: Sequence[Mapping[str, Any]]) -> list[list[A
 
 def _cell_rows(page: Page) -> tuple[list[str], list[list[str]]]:
     """Runs and seeds per (regime, source, dataset, domain) and method."""
-    runs = page.runs.assign(**{c: page.runs[c].astype(str) for c in
+    runs = page.data.used.assign(**{c: page.data.used[c].astype(str) for c in
                                ("method", "domain", "dataset", "regime", "source")})
     groups = {k: g for k, g in runs.groupby(["regime", "source", "dataset", "domain", "method"])}
     keys = tables.sort_paper(runs[["regime", "source", "dataset", "domain"]].drop_duplicates()
@@ -397,12 +387,12 @@ def _cell_rows(page: Page) -> tuple[list[str], list[list[str]]]:
     rows = []
     for key in keys.itertuples(index=False):
         texts = []
-        for m in page.methods:
+        for m in page.data.methods:
             group = groups.get((*key, m))
             seeds = ", ".join(map(str, sorted(group["seed"]))) if group is not None else ""
             texts.append(f"{len(group)} (seeds {seeds})" if group is not None else tables.MISSING)
         rows.append([*key, *texts])
-    head = ["Regime", "Source", "Dataset", "Domain", *map(tables.display_method, page.methods)]
+    head = ["Regime", "Source", "Dataset", "Domain", *map(tables.display_method, page.data.methods)]
     return head, rows
 
 
@@ -410,18 +400,18 @@ def config_differences(page: Page) -> tuple[list[str], list[list[str]]]:
     """Config keys (``train.*``, ``algorithm.*``) whose values differ between methods, beyond
     ``NOT_COMPARED``: the header and one row per key with each method's values."""
     values: dict[str, dict[str, set[str]]] = {}  # key -> method -> values
-    for row in page.runs.itertuples():
-        config = page.configs[str(row.run)]
+    for row in page.data.used.itertuples():
+        config = page.data.store.configs[str(row.run)]
         flat = flatten_config({s: config.get(s) or {} for s in ("train", "algorithm")})
         for key, value in flat.items():
             if key not in NOT_COMPARED:
                 values.setdefault(key, {}).setdefault(str(row.method), set()).add(repr(value))
     rows = []
     for key in sorted(values):
-        per_method = [frozenset(values[key].get(m, ())) for m in page.methods]
+        per_method = [frozenset(values[key].get(m, ())) for m in page.data.methods]
         if len(set(per_method)) > 1:
             rows.append([key, *(", ".join(sorted(v)) or "(absent)" for v in per_method)])
-    return ["Key", *map(tables.display_method, page.methods)], rows
+    return ["Key", *map(tables.display_method, page.data.methods)], rows
 
 
 def _provenance(page: Page, metas: Sequence[Mapping[str, Any]], built: str) -> str:
@@ -435,7 +425,8 @@ def _provenance(page: Page, metas: Sequence[Mapping[str, Any]], built: str) -> s
         '<h2 id="provenance">Provenance</h2>',
         f"<p>Built {_esc(built)} by <code>analysis.build_report</code> at commit "
         f"<code>{_esc(code['git_commit'])}</code> with {_esc(tools)}. Below: what the "
-        f"{len(page.runs)} runs in the numbers recorded in their meta.json and config.yaml.</p>",
+        f"{len(page.data.used)} runs in the numbers recorded in their meta.json and "
+        f"config.yaml.</p>",
         _table("git", "Code the runs ran: git commit (dirty = uncommitted changes; their "
                "sha256 beside)", ["Commit", "Dirty", "Diff sha256", "Runs"], _git_rows(metas)),
         _table("packages", "Package versions recorded by the runs", ["Package", "Version"],

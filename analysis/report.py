@@ -164,16 +164,8 @@ def _draw_figures(data: ReportData) -> dict[str, Any]:
 
 def _page(data: ReportData, drawn: dict[str, Any], files: list[Path]) -> html_page.Page:
     """What report.html shows of the computed report."""
-    return html_page.Page(
-        grid=data.grid, out=data.out, runs=data.used, n_found=len(data.runs),
-        configs={run: data.store.configs[run] for run in data.used["run"].astype(str)},
-        cells=data.cells, aggregates=data.aggregates, figures=list(drawn),
-        csvs=[p for p in files if p.parent == data.out / "tables" and p.suffix == ".csv"],
-        regimes=data.regimes, methods=data.methods, episodes=data.episodes,
-        max_returns=data.max_returns, reps=data.reps, curve_reps=data.curve_reps,
-        seed=data.seed, comparison=data.comparison, reference=data.reference,
-        reference_step=data.reference_step, tasks=data.tasks_by_domain,
-        reference_aggregates={r: v["aggregates"] for r, v in data.by_reference.items()})
+    return html_page.Page(data, list(drawn), [p for p in files if p.parent == data.out / "tables"
+                                              and p.suffix == ".csv"])
 
 
 def _remove_stale(out: Path, files: list[Path]) -> None:
