@@ -16,6 +16,8 @@ import re
 import sys
 from pathlib import Path
 
+from zsrl_bench.core.atomic import write_text
+
 LIST = Path(__file__).resolve().parents[1] / "tests" / "slow_tests.txt"
 _DURATION = re.compile(r"\s*([\d.]+)s (?:call|setup|teardown)\s+(tests/\S+)")
 HEADER = ("# Tests over {over:g} s in a measured full run (scripts/slow_tests.py writes this "
@@ -44,9 +46,7 @@ def main(argv: list[str]) -> int:
     if not seconds:
         parser.error(f"{args.log}: no durations in it; run pytest with --durations=0")
     slow = sorted(node for node, s in seconds.items() if s > args.over)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(HEADER.format(over=args.over) + "".join(f"{node}\n" for node in slow))
-    tmp.replace(args.out)
+    write_text(args.out, HEADER.format(over=args.over) + "".join(f"{node}\n" for node in slow))
     print(f"{len(slow)} of {len(seconds)} tests over {args.over:g} s -> {args.out}")
     return 0
 

@@ -14,17 +14,15 @@ import pytest
 import torch
 
 from zsrl_bench import cli
-from zsrl_bench.data.collect import collect
 from zsrl_bench.training.policy import ZeroShotPolicy
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def walker_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("data")
-    collect("walker", "random", 2, root, seed=0, log=lambda _: None)
-    return root
+def walker_root(collected_root: Path) -> Path:
+    """The session's collected walker data (conftest), read only."""
+    return collected_root
 
 
 def train(name: str, root: Path, run: Path) -> None:

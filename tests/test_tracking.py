@@ -12,16 +12,14 @@ import numpy as np
 import pytest
 
 from tests.agent_checks import interrupt_at_update
-from zsrl_bench.data.collect import collect
 from zsrl_bench.training.evaluate import iqm
 from zsrl_bench.training.trainer import TrainConfig, Trainer
 
 
 @pytest.fixture(scope="module")
-def data_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("data")
-    collect("walker", "random", 2, root, seed=0, log=lambda _: None)
-    return root
+def data_root(collected_root: Path) -> Path:
+    """The session's collected walker data (conftest), read only."""
+    return collected_root
 
 
 def config(data_root: Path, run: Path, logger: str) -> TrainConfig:

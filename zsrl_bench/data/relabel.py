@@ -10,10 +10,7 @@ Reward files: ``<dataset>/rewards/<task>/<episode stem>.npy`` with T+1 float32 v
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +18,7 @@ import numpy as np
 
 from zsrl_bench.core.atomic import atomic_open
 from zsrl_bench.data.exorl import DatasetError, episode_files, read_episode
+from zsrl_bench.data.workers import worker_pool
 from zsrl_bench.envs import check_tasks, get_domain
 
 
@@ -122,11 +120,7 @@ def relabel(dataset_path: Path, domain: str, tasks: Sequence[str], workers: int 
         for path in files:
             add(_relabel_file(dataset_path, path, tasks))
     else:
-        # fork: workers start instantly and inherit nothing GL- or torch-threaded from us
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=min(workers, os.cpu_count() or workers),
-                                 mp_context=multiprocessing.get_context(method),
-                                 initializer=_init_worker, initargs=(domain,)) as pool:
+        with worker_pool(workers, _init_worker, (domain,)) as pool:
             futures = [pool.submit(_relabel_file, dataset_path, p, tasks) for p in files]
             for future in futures:
                 add(future.result())

@@ -21,10 +21,7 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -43,6 +40,7 @@ from zsrl_bench.data.exorl import (
     read_episode,
     write_episode,
 )
+from zsrl_bench.data.workers import worker_pool
 
 PIXELS = 64  # frame size, as td_jepa_public's replay
 DRIFT_ATOL = 1e-4  # an observation entry further off than this marks the row where drift starts
@@ -195,10 +193,7 @@ def replay_dataset(root: Path, source: str, domain: str, dataset: str, pixels: b
             if progress is not None:
                 progress(done, len(files))
     else:
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=min(workers, os.cpu_count() or workers),
-                                 mp_context=multiprocessing.get_context(method),
-                                 initializer=_init_worker, initargs=(domain, pixels)) as pool:
+        with worker_pool(workers, _init_worker, (domain, pixels)) as pool:
             futures = {pool.submit(_replay_file, p, out_buffer): p for p in todo}
             for future in futures:
                 drifts[futures[future].name] = future.result()

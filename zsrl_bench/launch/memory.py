@@ -153,7 +153,10 @@ def _largest_dataset(cells: Sequence[Cell]) -> tuple[int, int, str] | None:
 
 
 def _process_gib(cells: Sequence[Cell]) -> float:
-    return max(PRESET_PROCESS_GIB if c.config.preset else process_gib(c.method) for c in cells)
+    # once per method, not per cell: a grid repeats each method over domains, datasets, seeds
+    methods = {c.method for c in cells if not c.config.preset}
+    presets = [PRESET_PROCESS_GIB] if any(c.config.preset for c in cells) else []
+    return max([*presets, *map(process_gib, methods)])
 
 
 def gpu_total_gib() -> float | None:
