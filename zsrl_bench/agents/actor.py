@@ -1,6 +1,9 @@
-"""The TD3-style actor step shared by the FB family and the successor-feature methods."""
+"""The TD3-style actor steps: the FB family's and SF methods' (min over heads), and the Meta
+Motivo family's (TD-JEPA, RLDP, BYOL, ICVF: mean over the ensemble)."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -38,3 +41,24 @@ def policy_q(critic: nn.Module, actor: ActorNet, obs: torch.Tensor,
     """min_k critic_k(s, mu(s, z), z)^T z at the actor's mean action: obs [n, o], z [n, d] ->
     [n] (the Q diagnostic of the FB and SF families)."""
     return q_from_f(critic(obs, actor(obs, z), z), z).min(0).values
+
+
+def mean_q_actor_step(actor: nn.Module, critic: Callable[..., torch.Tensor],
+                      optimizer: torch.optim.Optimizer, x: torch.Tensor, z: torch.Tensor,
+                      noise_std: float, noise_clip: float, generator: torch.Generator
+                      ) -> dict[str, torch.Tensor]:
+    """One actor step of the Meta Motivo family: -mean_i mean_k critic_k(x_i, z_i, a_i)^T z_i.
+
+    ``actor.sample(x, z, std, clip, generator)`` gives the noisy action a_i (straight-through
+    clamp); critic(x [N, i], z [N, d], action [N, a]) -> [k, N, d] (TD-JEPA's predictor, RLDP's F,
+    the SF net). The ensemble mean is the reference's ``get_targets_uncertainty`` at pessimism 0.
+    Only the actor's weights get gradients; no clamp. Returns {"actor_loss", "q"} 0-dim tensors.
+    """
+    action = actor.sample(x, z, noise_std, noise_clip, generator)
+    q = q_from_f(critic(x, z, action), z).mean(0)  # N
+    loss = -q.mean()
+    optimizer.zero_grad(set_to_none=True)
+    params = list(actor.parameters())
+    loss.backward(inputs=params)
+    optimizer.step()
+    return {"actor_loss": loss.detach(), "q": q.detach().mean()}

@@ -96,3 +96,31 @@ def implicit_reward(backward: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
 def q_loss(q: torch.Tensor, target_q: torch.Tensor) -> torch.Tensor:
     """Half the sum over heads of the MSE to a shared target: Q [k, N], target [N] -> scalar."""
     return 0.5 * (q - target_q).pow(2).mean(-1).sum()
+
+
+def latent_orthonormality_loss(embedding: torch.Tensor
+                               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """td_jepa_public's orthonormality regulariser: E [N, d] -> (loss, diag, offdiag) scalars.
+
+    C = E E^T (N x N); diag = -mean_i C_ii; offdiag = 1/2 * mean_{i != j} C_ij^2; loss = diag +
+    offdiag (half of :func:`orthonormality_loss`; the form TD-JEPA, RLDP and BYOL use,
+    ``metamotivo/agents/td_jepa/agent.py`` ``_orth_loss``).
+    """
+    cov = embedding @ embedding.T  # N x N
+    diag = -diag_mean(cov)
+    offdiag = 0.5 * offdiag_mean(cov.pow(2))
+    return diag + offdiag, diag, offdiag
+
+
+def latent_fb_loss(m: torch.Tensor, target_m: torch.Tensor, discount: float | torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Meta Motivo's FB loss on D = M_k - discount * Mbar: M [k, N, N], target [N, N] ->
+    (loss, diag, offdiag) scalars.
+
+    offdiag = 1/2 * sum_k mean_{i != j} D_k,ij^2; diag = -sum_k mean_i D_k,ii (the diagonal of
+    the difference, not of M: the same gradient as :func:`fb_loss`, another value).
+    """
+    diff = m - discount * target_m  # k x N x N
+    offdiag = 0.5 * offdiag_mean(diff.pow(2)).sum()
+    diag = -diag_mean(diff).sum()
+    return diag + offdiag, diag, offdiag
