@@ -15,7 +15,6 @@ from :meth:`HILPConfig.for_run`. Formulas and deviations: ``docs/methods/hilp.md
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -23,6 +22,7 @@ import torch
 from torch import nn
 
 from algorithms.successor_features import SFAgentBase, SFConfig, SFModel
+from zsrl_bench.agents.future_states import EpisodeRows
 from zsrl_bench.agents.protocol import MemoryCost, TransitionData, build_seeded
 from zsrl_bench.agents.ranges import BELOW_ONE, DISCOUNT, PROBABILITY, RATE, Range
 from zsrl_bench.agents.registry import register
@@ -159,16 +159,11 @@ class HILPAgent(SFAgentBase):
             self.target_phi = build_seeded(seed + 3_000_017, lambda: orthogonal_init_(
                 copy.deepcopy(phi).cpu())).to(self.device)
         self.target_phi.requires_grad_(False)
-        self._goal_obs: torch.Tensor | None = None  # R x o dataset rows
-        self._rows: torch.Tensor | None = None  # T sorted next-state rows of the transitions
-        self._episode_end: torch.Tensor | None = None  # T last row of each one's episode
+        self._episodes: EpisodeRows | None = None  # the dataset's rows, for goals
 
     def prepare(self, dataset: TransitionData) -> None:
-        """Keep the dataset's rows for goal sampling: ``observations`` [R, o], ``rows`` [T]
-        (sorted next-state rows) and ``episode_end`` [T]."""
-        self._goal_obs = dataset.observations.to(self.device)
-        self._rows = dataset.rows.to(self.device).contiguous()
-        self._episode_end = dataset.episode_end.to(self.device).contiguous()
+        """Keep the dataset's rows for goal sampling (:class:`EpisodeRows`)."""
+        self._episodes = EpisodeRows(dataset, self.device)
 
     def cumulant(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         """phi~(s') ("state") or phi~(s') - phi~(s) ("diff"): [N, o], [N, o] -> [N, d]."""
@@ -190,21 +185,16 @@ class HILPAgent(SFAgentBase):
         down to the nearest one (which is at least the batch's own s'), so a subsampled dataset
         never uses states outside its subsample. No Python loop, no host sync.
         """
-        if self._rows is None or self._goal_obs is None or self._episode_end is None:
+        if self._episodes is None:
             raise RuntimeError("HILP samples goals from the dataset's episodes: call "
                                "agent.prepare(dataset) before update (the trainer does)")
         n, gen, dev = len(batch), self.generator, self.device
-        rows = self._rows
-        episode_end = self._episode_end[torch.searchsorted(rows, batch.index)]  # N
-        # k - 1 = floor(log U / log goal_future), U ~ U(0, 1]: P(k - 1 >= m) = goal_future^m
-        uniform = 1.0 - torch.rand(n, generator=gen, device=dev)  # N in (0, 1]
-        offset = torch.floor(uniform.log() / math.log(self.cfg.goal_future or 1e-30)) + 1
-        offset = offset.clamp_max(float(2**30)).long()  # N, >= 1
-        future = torch.minimum(batch.index + offset - 1, episode_end)  # N
-        future = rows[torch.searchsorted(rows, future, right=True) - 1]  # N
-        random_rows = rows[torch.randint(len(rows), (n,), generator=gen, device=dev)]  # N
+        episodes = self._episodes
+        future = episodes.future_rows(batch.index, self.cfg.goal_future, gen)  # N
+        random_rows = episodes.rows[torch.randint(len(episodes.rows), (n,), generator=gen,
+                                                  device=dev)]  # N
         use_random = torch.rand(n, generator=gen, device=dev) < self.cfg.p_random_goal
-        return self._goal_obs[torch.where(use_random, random_rows, future)]
+        return episodes.observations[torch.where(use_random, random_rows, future)]
 
     def feature_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Expectile value loss of V_k(s, g) = -||phi_k(s) - phi_k(g)|| on future-state goals

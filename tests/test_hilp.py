@@ -66,7 +66,7 @@ def test_expectile_value_loss_by_hand():
 def goal_rows(agent: HILPAgent, batch: Batch) -> torch.Tensor:
     """Rows of the sampled goals (the fake dataset's observations are distinct)."""
     goals = agent.sample_goals(batch)
-    match = (goals[:, None] == agent._goal_obs[None]).all(-1)  # N x R
+    match = (goals[:, None] == agent._episodes.observations[None]).all(-1)  # N x R
     assert torch.equal(match.sum(-1), torch.ones(len(batch), dtype=torch.long))
     return match.float().argmax(-1)
 
