@@ -43,6 +43,10 @@ STATS_MOMENTUM = 0.995  # the references' running feature statistics (sf/model.p
 class LatentSFConfig(MethodConfig):
     """``launch_sf_dmc.py``'s BASE_CFG over the SF agent's class defaults (``sf/agent.py``)."""
 
+    # the reference samples its 10,000 reward-inference transitions anew at every evaluation
+    # (metamotivo/evaluations/dmc.py)
+    REDRAW_REWARD_SET: ClassVar[bool] = True
+
     batch_size: int = 1024
     z_dim: int = 50
     left_dim: int = 256  # L_dim

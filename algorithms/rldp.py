@@ -42,6 +42,10 @@ class RLDPConfig(MethodConfig):
     """RLDP hyperparameters: ``launch_rldp_dmc.py``'s base config over the FB agent's class
     defaults (``fb/agent.py``); ``ortho_coef`` is a point of the launcher's sweep (below)."""
 
+    # the reference samples its 10,000 reward-inference transitions anew at every evaluation
+    # (metamotivo/evaluations/dmc.py)
+    REDRAW_REWARD_SET: ClassVar[bool] = True
+
     batch_size: int = 1024
     z_dim: int = 50
     left_dim: int = 256  # L_dim: the left encoder's width

@@ -45,6 +45,10 @@ class TDJEPAConfig(MethodConfig):
     """TD-JEPA hyperparameters: ``launch_td_jepa_dmc.py``'s base config over the agent's class
     defaults (``td_jepa/agent.py``, ``td_jepa/model.py``)."""
 
+    # the reference samples its 10,000 reward-inference transitions anew at every evaluation
+    # (metamotivo/evaluations/dmc.py)
+    REDRAW_REWARD_SET: ClassVar[bool] = True
+
     batch_size: int = 1024
     z_dim: int = 50  # psi_dim: the task encoder's width, the dimension of z
     phi_dim: int = 256  # the state encoder's width (the symmetric variant: z_dim)

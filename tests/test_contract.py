@@ -37,7 +37,8 @@ README_METHOD = readme_method()[1]
 # the floor (uniform) learns nothing: tests/test_uniform.py
 METHODS = [*registry.learning_names(), README_METHOD]
 # the methods this repository ships (a contributor's new file joins METHODS, not this list)
-SHIPPED = ("fb", "vcfb", "mcfb", "sf_lap", "hilp", "breeze", "cql", "td3", "td3_bc")
+SHIPPED = ("fb", "vcfb", "mcfb", "sf_lap", "hilp", "breeze", "cql", "td3", "td3_bc", "td_jepa",
+           "td_jepa_sym", "rldp", "byol", "byol_gamma", "icvf")
 
 
 @pytest.fixture(scope="module")
