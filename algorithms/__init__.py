@@ -1,6 +1,8 @@
 """Plug-in algorithms: each module registers its method with ``zsrl_bench.agents.registry``.
 
 ``fb.py`` (FB, on which VCFB and MCFB build), ``vcfb.py``, ``mcfb.py``, ``sf_lap.py``,
-``hilp.py``, ``breeze/``; the bases two methods share, ``conservative_fb.py`` and
-``successor_features.py``, register nothing themselves.
+``hilp.py``, ``breeze/``, and td_jepa_public's methods ``td_jepa.py`` (TD-JEPA and its symmetric
+variant), ``rldp.py``, ``byol.py`` (BYOL, BYOL-gamma), ``icvf.py``; the bases several methods
+share, ``conservative_fb.py``, ``successor_features.py`` and ``latent_successor_features.py``,
+register nothing themselves.
 """
