@@ -75,6 +75,18 @@ FIELD_RANGES: dict[str, Range] = {
     "actor_noise_clip": NON_NEGATIVE, "std_dev": NON_NEGATIVE, "std_dev_clip": NON_NEGATIVE,
     "alpha": NON_NEGATIVE, "alpha_max": POSITIVE, "target_penalty": ANY,
     "whiten_ridge": NON_NEGATIVE,
+    # td_jepa_public's methods (algorithms/td_jepa.py, rldp.py, latent_successor_features.py)
+    "phi_dim": COUNT, "left_dim": COUNT, "left_hidden_dim": COUNT, "features_hidden_dim": COUNT,
+    "sf_hidden_dim": COUNT, "predictor_hidden_dim": COUNT, "t_hidden_dim": COUNT,
+    "predictor_ensemble": COUNT, "ensemble": COUNT, "prediction_steps": COUNT,
+    "phi_hidden_layers": WHOLE, "psi_hidden_layers": WHOLE, "left_hidden_layers": WHOLE,
+    "b_hidden_layers": WHOLE, "f_hidden_layers": WHOLE, "features_hidden_layers": WHOLE,
+    "sf_hidden_layers": WHOLE, "predictor_hidden_layers": WHOLE, "actor_hidden_layers": WHOLE,
+    "t_hidden_layers": WHOLE,
+    "lr_predictor": POSITIVE, "lr_phi": POSITIVE, "lr_sf": POSITIVE,
+    "encoder_tau": RATE, "predictor_tau": RATE, "f_tau": RATE, "b_tau": RATE, "sf_tau": RATE,
+    "features_tau": RATE, "phi_ortho_coef": NON_NEGATIVE, "psi_ortho_coef": NON_NEGATIVE,
+    "future": BELOW_ONE, "prob_random_goal": PROBABILITY, "prob_same_goal": PROBABILITY,
 }
 
 
