@@ -236,7 +236,7 @@ class TDJEPAAgent(Agent):
             opt.step()
         with torch.no_grad():
             phi = m.phi_encoder(batch.obs)  # after the step, as the reference's actor update
-        metrics.update(mean_q_actor_step(m.actor, lambda x, zz, a: m.phi_predictor(x, zz, a),
+        metrics.update(mean_q_actor_step(m.actor, m.phi_predictor,
                                          self.actor_optimizer, phi, z, cfg.actor_noise_std,
                                          cfg.actor_noise_clip, self.generator))
         polyak_update_(self.target_phi_predictor, m.phi_predictor, cfg.predictor_tau)

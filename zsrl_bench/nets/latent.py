@@ -25,7 +25,12 @@ import math
 import torch
 from torch import nn
 
-from zsrl_bench.nets.layers import EnsembleLinear, clipped_gaussian_sample, sqrt_d_normalize
+from zsrl_bench.nets.layers import (
+    EnsembleLinear,
+    clipped_gaussian_sample,
+    orthogonal_init_,
+    sqrt_d_normalize,
+)
 
 
 class SqrtDNorm(nn.Module):
@@ -165,25 +170,12 @@ class LatentActor(nn.Module):
         return clipped_gaussian_sample(self(x, z), std, clip, generator)
 
 
-@torch.no_grad()
 def init_(module: nn.Module) -> nn.Module:
-    """Meta Motivo's ``weight_init`` over every submodule, in place; returns ``module``.
+    """Meta Motivo's ``weight_init`` on a freshly built module, in place; returns ``module``.
 
     nn.Linear: orthogonal (gain 1), bias 0; :class:`EnsembleLinear`: each member's [in, out]
-    matrix orthogonal with gain sqrt(2) (``calculate_gain("relu")``), bias 0; LayerNorms: weight
-    1, bias 0. Other parameters (ICVF's A and B) keep their own init.
+    matrix orthogonal with gain sqrt(2) (``calculate_gain("relu")``), bias 0; LayerNorms keep
+    their construction values (weight 1, bias 0), as its reset gives. Other parameters (ICVF's
+    A and B) keep their own init.
     """
-    relu_gain = math.sqrt(2.0)
-    for m in module.modules():
-        if isinstance(m, nn.Linear):
-            nn.init.orthogonal_(m.weight)
-            if m.bias is not None:
-                m.bias.zero_()
-        elif isinstance(m, EnsembleLinear):
-            for member in m.weight:
-                nn.init.orthogonal_(member, gain=relu_gain)
-            m.bias.zero_()
-        elif isinstance(m, nn.LayerNorm | EnsembleLayerNorm):
-            m.weight.fill_(1.0)
-            m.bias.zero_()
-    return module
+    return orthogonal_init_(module, ensemble_gain=math.sqrt(2.0))

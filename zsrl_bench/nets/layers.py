@@ -43,11 +43,12 @@ def mlp(in_dim: int, hidden_dims: Sequence[int], out_dim: int, *,
     return nn.Sequential(*layers)
 
 
-def orthogonal_init_(module: nn.Module) -> nn.Module:
+def orthogonal_init_(module: nn.Module, ensemble_gain: float = 1.0) -> nn.Module:
     """Orthogonal weights and zero biases for every linear layer in ``module`` (in place).
 
-    Covers ``nn.Linear`` and :class:`EnsembleLinear` (each member gets its own orthogonal matrix).
-    LayerNorm keeps its default (weight 1, bias 0). Returns ``module`` for chaining.
+    Covers ``nn.Linear`` (gain 1) and :class:`EnsembleLinear` (each member gets its own
+    orthogonal matrix, scaled by ``ensemble_gain``). LayerNorm keeps its default (weight 1,
+    bias 0). Returns ``module`` for chaining.
     """
     with torch.no_grad():
         for m in module.modules():
@@ -57,7 +58,7 @@ def orthogonal_init_(module: nn.Module) -> nn.Module:
                     m.bias.zero_()
             elif isinstance(m, EnsembleLinear):
                 for member_weight in m.weight:  # [in, out] view of each member
-                    nn.init.orthogonal_(member_weight)
+                    nn.init.orthogonal_(member_weight, gain=ensemble_gain)
                 m.bias.zero_()
     return module
 
